@@ -1,0 +1,78 @@
+//! Sub-goals and the verdicts of progress verification.
+
+use serde::{Deserialize, Serialize};
+
+/// How a sub-goal is known to be complete.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CompletionType {
+    RoomEnter,
+    RoomExit,
+    PortalTraverse,
+    PortalStop,
+    ObjectReach,
+    ObjectStop,
+    DirectionFollow,
+}
+
+/// A direction word of an instruction, relative to the agent's current heading.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    None,
+    Forward,
+    Left,
+    Right,
+    SlightLeft,
+    SlightRight,
+    Back,
+    Up,
+    Down,
+}
+
+/// One typed step of a decomposed instruction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SubGoal {
+    pub index: u32,
+    pub text: String,
+    pub completion: CompletionType,
+    pub entities: Vec<String>,
+    pub direction: Direction,
+    /// "past", "between", "into", "next to", ... empty when absent.
+    pub relation: String,
+    /// Ordinal of the entity ("the second door" is 2); None when absent.
+    pub ordinal: Option<u32>,
+    /// What to look for, phrased for a detector.
+    pub visual_query: String,
+    pub terminal: bool,
+}
+
+/// The verdict of VerifyProgress. Only `Commit` advances the instruction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Commit,
+    Intermediate,
+    Wrong,
+    Uncertain,
+}
+
+impl Verdict {
+    pub fn advances(self) -> bool {
+        matches!(self, Verdict::Commit)
+    }
+}
+
+/// What one reasoning call cost; recorded with every decision.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct CallCost {
+    pub backbone: String,
+    pub model: String,
+    pub prompt_version: String,
+    pub latency_ms: u32,
+    pub input_tokens: u32,
+    pub output_tokens: u32,
+    pub cost_usd: f64,
+    pub cache_hit: bool,
+    pub attempts: u32,
+}
