@@ -1,0 +1,159 @@
+//! The gRPC runner every service uses: health (grpc.health.v1), reflection limited to
+//! the services actually served, per-request timeout and concurrency limit, a server
+//! span per request (child of the caller's trace), and graceful shutdown.
+//!
+//! Message size limits are set on each generated server with [`limit!`](crate::limit),
+//! because tonic applies them per service.
+
+use crate::config::ServerConfig;
+use std::future::Future;
+use std::task::{Context, Poll};
+use tokio::net::TcpListener;
+use tonic::service::Routes;
+use tonic_health::ServingStatus;
+use tracing::Instrument;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("reflection: {0}")]
+    Reflection(String),
+    #[error("grpc server: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    #[error("bind {addr}: {source}")]
+    Bind {
+        addr: std::net::SocketAddr,
+        source: std::io::Error,
+    },
+}
+
+/// Applies the configured message size limit to a generated tonic server.
+#[macro_export]
+macro_rules! limit {
+    ($server:expr, $cfg:expr) => {
+        $server
+            .max_decoding_message_size($cfg.max_message_bytes)
+            .max_encoding_message_size($cfg.max_message_bytes)
+    };
+}
+
+/// Binds the configured address (port 0 picks a free port).
+pub async fn bind(cfg: &ServerConfig) -> Result<TcpListener, ServeError> {
+    TcpListener::bind(cfg.listen)
+        .await
+        .map_err(|source| ServeError::Bind {
+            addr: cfg.listen,
+            source,
+        })
+}
+
+/// Serves `routes` (plus health and reflection) on `listener` until `shutdown`
+/// resolves, then drains in-flight requests.
+pub async fn serve(
+    cfg: &ServerConfig,
+    routes: Routes,
+    served: &[&'static str],
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ServeError> {
+    let (reporter, health) = tonic_health::server::health_reporter();
+    for name in served {
+        reporter
+            .set_service_status(*name, ServingStatus::Serving)
+            .await;
+    }
+    let mut reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(navi_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_reflection::pb::v1::FILE_DESCRIPTOR_SET)
+        .with_service_name("grpc.health.v1.Health")
+        .with_service_name("grpc.reflection.v1.ServerReflection");
+    for name in served {
+        reflection = reflection.with_service_name(*name);
+    }
+    let reflection = reflection
+        .build_v1()
+        .map_err(|e| ServeError::Reflection(e.to_string()))?;
+    let routes = routes.add_service(health).add_service(reflection);
+    let addr = listener.local_addr().ok();
+    tracing::info!(?addr, services = ?served, "serving");
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    let shutdown = async move {
+        shutdown.await;
+        for name in served {
+            reporter
+                .set_service_status(*name, ServingStatus::NotServing)
+                .await;
+        }
+        tracing::info!(?addr, "shutting down");
+    };
+    tonic::transport::Server::builder()
+        .timeout(cfg.request_timeout)
+        .concurrency_limit_per_connection(cfg.concurrency_per_connection)
+        .layer(TraceLayer)
+        .add_routes(routes)
+        .serve_with_incoming_shutdown(incoming, shutdown)
+        .await?;
+    Ok(())
+}
+
+/// Resolves on SIGTERM or SIGINT.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        // If the handler cannot be installed, wait forever on this branch.
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
+    }
+}
+
+#[derive(Clone, Copy)]
+struct TraceLayer;
+
+impl<S> tower::Layer<S> for TraceLayer {
+    type Service = TraceService<S>;
+    fn layer(&self, inner: S) -> Self::Service {
+        TraceService { inner }
+    }
+}
+
+#[derive(Clone)]
+struct TraceService<S> {
+    inner: S,
+}
+
+impl<S, B> tower::Service<http::Request<B>> for TraceService<S>
+where
+    S: tower::Service<http::Request<B>>,
+{
+    type Response = S::Response;
+    type Error = S::Error;
+    type Future = tracing::instrument::Instrumented<S::Future>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+        self.inner.poll_ready(cx)
+    }
+
+    fn call(&mut self, req: http::Request<B>) -> Self::Future {
+        let span = crate::telemetry::server_span(req.headers(), req.uri().path());
+        let fut = {
+            let _entered = span.enter();
+            self.inner.call(req)
+        };
+        fut.instrument(span)
+    }
+}
