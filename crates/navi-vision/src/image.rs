@@ -1,0 +1,76 @@
+//! Decoding, validating and encoding images with OpenCV.
+
+use crate::VisionError;
+use navi_domain::{EncodedImage, ImageEncoding, ImageLimits, RgbImage};
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Vector, VectorToVec};
+use opencv::{imgcodecs, imgproc};
+
+/// Validates `img` against `limits` and decodes it to RGB; the decoded size must match
+/// the declared one.
+pub fn decode(img: &EncodedImage, limits: &ImageLimits) -> Result<RgbImage, VisionError> {
+    img.validate(limits)?;
+    if img.encoding == ImageEncoding::RawRgb8 {
+        return Ok(RgbImage::new(img.width, img.height, img.data.clone())?);
+    }
+    let buf = Vector::<u8>::from_slice(&img.data);
+    let bgr =
+        imgcodecs::imdecode(&buf, imgcodecs::IMREAD_COLOR).map_err(|e| VisionError::Decode {
+            encoding: img.encoding,
+            reason: e.message,
+        })?;
+    if bgr.empty() {
+        return Err(VisionError::Decode {
+            encoding: img.encoding,
+            reason: "not a decodable image".into(),
+        });
+    }
+    let (w, h) = (bgr.cols() as u32, bgr.rows() as u32);
+    if w != img.width || h != img.height {
+        return Err(VisionError::DimensionMismatch {
+            declared_w: img.width,
+            declared_h: img.height,
+            actual_w: w,
+            actual_h: h,
+        });
+    }
+    let mut rgb = Mat::default();
+    imgproc::cvt_color_def(&bgr, &mut rgb, imgproc::COLOR_BGR2RGB)?;
+    let data = rgb.data_bytes()?.to_vec();
+    Ok(RgbImage::new(w, h, data)?)
+}
+
+fn to_bgr_mat(img: &RgbImage) -> Result<Mat, VisionError> {
+    let flat = Mat::from_slice(&img.data)?;
+    let rgb = flat.reshape(3, img.height as i32)?;
+    let mut bgr = Mat::default();
+    imgproc::cvt_color_def(&rgb, &mut bgr, imgproc::COLOR_RGB2BGR)?;
+    Ok(bgr)
+}
+
+/// JPEG at `quality` (1-100).
+pub fn encode_jpeg(img: &RgbImage, quality: i32) -> Result<EncodedImage, VisionError> {
+    let bgr = to_bgr_mat(img)?;
+    let mut out = Vector::<u8>::new();
+    let params =
+        Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)]);
+    imgcodecs::imencode(".jpg", &bgr, &mut out, &params)?;
+    Ok(EncodedImage {
+        encoding: ImageEncoding::Jpeg,
+        width: img.width,
+        height: img.height,
+        data: out.to_vec(),
+    })
+}
+
+/// Lossless PNG.
+pub fn encode_png(img: &RgbImage) -> Result<EncodedImage, VisionError> {
+    let bgr = to_bgr_mat(img)?;
+    let mut out = Vector::<u8>::new();
+    imgcodecs::imencode(".png", &bgr, &mut out, &Vector::new())?;
+    Ok(EncodedImage {
+        encoding: ImageEncoding::Png,
+        width: img.width,
+        height: img.height,
+        data: out.to_vec(),
+    })
+}

@@ -1,0 +1,31 @@
+//! ONNX Runtime and OpenCV for Navi: loading the runtime library the project ships
+//! (never downloaded), and decoding and validating camera images.
+//!
+//! Everything here is blocking CPU work: async callers must run it on a blocking pool
+//! (`spawn_blocking` or a bounded worker pool), never on the async runtime.
+
+pub mod image;
+pub mod onnx;
+
+pub use image::{decode, encode_jpeg, encode_png};
+pub use onnx::{OnnxError, ort_environment};
+
+#[derive(Debug, thiserror::Error)]
+pub enum VisionError {
+    #[error(transparent)]
+    Image(#[from] navi_domain::ImageError),
+    #[error("cannot decode {encoding:?} image: {reason}")]
+    Decode {
+        encoding: navi_domain::ImageEncoding,
+        reason: String,
+    },
+    #[error("image declares {declared_w}x{declared_h} but decodes to {actual_w}x{actual_h}")]
+    DimensionMismatch {
+        declared_w: u32,
+        declared_h: u32,
+        actual_w: u32,
+        actual_h: u32,
+    },
+    #[error("opencv: {0}")]
+    OpenCv(#[from] opencv::Error),
+}

@@ -1,0 +1,126 @@
+#!/usr/bin/env bash
+# Navi developer chores. Idempotent; safe to run on a fresh Debian 12 machine with Rust.
+#
+#   bash tools/dev.sh setup   install what is missing: apt packages, the ONNX Runtime
+#                             library (from the onnxruntime PyPI wheel) into .navi/,
+#                             and start Postgres and Redis when they are not running
+#   bash tools/dev.sh demo    setup, then the main job (`navi demo`)
+#   bash tools/dev.sh test    setup, then fmt, clippy and the whole test suite
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ORT_VERSION="1.32.0"
+ORT_DIR="$ROOT/.navi/onnxruntime"
+APT_PACKAGES=(libopencv-dev clang libclang-dev pkg-config python3-pip curl ca-certificates)
+
+log() { printf '[navi] %s\n' "$*" >&2; }
+
+as_root() {
+  if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi
+}
+
+apt_updated=0
+apt_install() {
+  if [ "$apt_updated" -eq 0 ]; then
+    as_root apt-get update -qq
+    apt_updated=1
+  fi
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "$@" >/dev/null
+}
+
+setup_apt() {
+  local missing=()
+  for p in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if [ "${#missing[@]}" -gt 0 ]; then
+    log "installing apt packages: ${missing[*]}"
+    apt_install "${missing[@]}"
+  fi
+}
+
+setup_ort() {
+  if [ -f "$ORT_DIR/libonnxruntime.so.$ORT_VERSION" ]; then return; fi
+  log "fetching onnxruntime $ORT_VERSION from PyPI"
+  local tmp
+  tmp="$(mktemp -d)"
+  python3 -m pip download -q --no-deps --only-binary=:all: "onnxruntime==$ORT_VERSION" -d "$tmp"
+  python3 -m zipfile -e "$tmp"/onnxruntime-*.whl "$tmp/wheel"
+  mkdir -p "$ORT_DIR"
+  cp "$tmp/wheel/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION" "$ORT_DIR/"
+  ln -sf "libonnxruntime.so.$ORT_VERSION" "$ORT_DIR/libonnxruntime.so"
+  rm -rf "$tmp"
+}
+
+pg_up() { (exec 3<>/dev/tcp/127.0.0.1/5432) 2>/dev/null; }
+redis_up() { (exec 3<>/dev/tcp/127.0.0.1/6379) 2>/dev/null; }
+
+wait_for() {
+  local what="$1" check="$2"
+  for _ in $(seq 1 60); do
+    if "$check"; then return 0; fi
+    sleep 0.5
+  done
+  log "$what did not come up"
+  return 1
+}
+
+setup_postgres() {
+  if pg_up; then return; fi
+  if ! command -v pg_ctlcluster >/dev/null 2>&1; then
+    log "installing postgresql"
+    apt_install postgresql
+  fi
+  local version
+  version="$(ls /etc/postgresql | sort -V | tail -n 1)"
+  log "starting postgresql $version"
+  as_root pg_ctlcluster --skip-systemctl-redirect "$version" main start || true
+  wait_for postgres pg_up
+  # Tests connect as postgres/postgres over TCP; a fresh cluster needs that password.
+  as_root su postgres -c "psql -q -c \"ALTER USER postgres PASSWORD 'postgres'\"" >/dev/null 2>&1 || true
+}
+
+setup_redis() {
+  if redis_up; then return; fi
+  if ! command -v redis-server >/dev/null 2>&1; then
+    log "installing redis"
+    apt_install redis-server
+  fi
+  log "starting redis"
+  as_root mkdir -p /var/lib/redis /var/log/redis
+  as_root redis-server --daemonize yes --bind 127.0.0.1 --port 6379 --save "" --appendonly no \
+    --dir /var/lib/redis --logfile /var/log/redis/navi.log
+  wait_for redis redis_up
+}
+
+setup() {
+  setup_apt
+  setup_ort
+  setup_postgres
+  setup_redis
+  export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$ORT_DIR/libonnxruntime.so}"
+}
+
+cmd="${1:-help}"
+case "$cmd" in
+  setup)
+    setup
+    ;;
+  demo)
+    setup
+    cd "$ROOT"
+    cargo run --release -q -p navi-cli --bin navi -- demo
+    ;;
+  test)
+    setup
+    cd "$ROOT"
+    export NAVI_TEST_DATABASE_URL="${NAVI_TEST_DATABASE_URL:-postgres://postgres:postgres@127.0.0.1:5432/postgres}"
+    export NAVI_TEST_REDIS_URL="${NAVI_TEST_REDIS_URL:-redis://127.0.0.1:6379}"
+    cargo fmt --all -- --check
+    cargo clippy --workspace --all-targets -q -- -D warnings
+    cargo test --workspace
+    ;;
+  *)
+    sed -n '2,10p' "$0"
+    ;;
+esac
