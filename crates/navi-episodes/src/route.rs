@@ -87,7 +87,10 @@ pub enum StopTarget {
     /// Stop in (or at the entrance of) a room.
     Room(RoomType),
     /// Stop at / in a portal (the door, the archway).
-    Portal { kind: PortalKind, attributes: Vec<String> },
+    Portal {
+        kind: PortalKind,
+        attributes: Vec<String>,
+    },
 }
 
 /// The whole route: legs in order, then the stop.
