@@ -36,6 +36,19 @@ macro_rules! limit {
     };
 }
 
+/// HTTP/2 flow-control windows: large enough for a six-view scan in one round trip.
+pub const STREAM_WINDOW_BYTES: u32 = 4 * 1024 * 1024;
+pub const CONNECTION_WINDOW_BYTES: u32 = 16 * 1024 * 1024;
+
+/// A client endpoint with the same transport settings as the servers.
+pub fn endpoint(uri: &str) -> Result<tonic::transport::Endpoint, tonic::transport::Error> {
+    Ok(tonic::transport::Endpoint::from_shared(uri.to_string())?
+        .tcp_nodelay(true)
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
+        .connect_timeout(std::time::Duration::from_secs(10)))
+}
+
 /// Binds the configured address (port 0 picks a free port).
 pub async fn bind(cfg: &ServerConfig) -> Result<TcpListener, ServeError> {
     TcpListener::bind(cfg.listen)
@@ -87,6 +100,10 @@ pub async fn serve(
         tracing::info!(?addr, "shutting down");
     };
     tonic::transport::Server::builder()
+        // Frames are ~150 kB: without these, every step pays Nagle and window stalls.
+        .tcp_nodelay(true)
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
         .timeout(cfg.request_timeout)
         .concurrency_limit_per_connection(cfg.concurrency_per_connection)
         .layer(TraceLayer)

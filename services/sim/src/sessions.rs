@@ -1,0 +1,266 @@
+//! Environment sessions: one body in one episode. Bounded in number; idle sessions
+//! are reclaimed. All state here is privileged (true pose, goal); only rendered RGB
+//! and counters leave through the Environment.
+
+use crate::config::SimConfig;
+use navi_episodes::format::{Episode as R2rEpisode, GtEntry};
+use navi_episodes::metrics::{EpisodeMetrics, EpisodeTrace, episode_metrics};
+use navi_world::{Action, DistanceField, MotionConfig, Pose, Renderer, World};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error("session {0} is not open (closed, reclaimed after idling, or never existed)")]
+    UnknownSession(String),
+    #[error("session {0}: the episode is over; reset a new session")]
+    EpisodeOver(String),
+    #[error("{open} sessions are open, the limit is {limit}")]
+    TooManySessions { open: usize, limit: usize },
+    #[error("goal of episode {0} is unreachable in its scene")]
+    UnreachableGoal(String),
+    #[error("metrics: {0}")]
+    Metrics(#[from] navi_episodes::EpisodesError),
+    #[error("renderer: {0}")]
+    Render(#[from] navi_world::WorldError),
+    #[error("session state poisoned by an earlier panic")]
+    Poisoned,
+}
+
+/// What a session knows about its episode (privileged).
+#[derive(Debug, Clone)]
+pub struct EpisodeRef {
+    pub split: String,
+    pub episode: R2rEpisode,
+    pub gt: Option<GtEntry>,
+}
+
+pub struct Session {
+    pub id: String,
+    pub episode: EpisodeRef,
+    world: Arc<World>,
+    field: DistanceField,
+    motion: MotionConfig,
+    renderer: Renderer,
+    pose: Pose,
+    poses: Vec<Pose>,
+    actions_taken: u32,
+    max_actions: u32,
+    stop_called: bool,
+    collisions: u32,
+    success_radius_m: f32,
+    last_used: Instant,
+}
+
+impl Session {
+    pub fn new(
+        id: String,
+        episode: EpisodeRef,
+        world: Arc<World>,
+        cfg: &SimConfig,
+    ) -> Result<Session, SessionError> {
+        let goal = episode
+            .episode
+            .goals
+            .first()
+            .map(|g| g.position)
+            .ok_or_else(|| SessionError::UnreachableGoal(episode.episode.episode_id.to_string()))?;
+        let field = world
+            .nav()
+            .distance_field(goal)
+            .ok_or_else(|| SessionError::UnreachableGoal(episode.episode.episode_id.to_string()))?;
+        let pose = Pose::new(
+            episode.episode.start_position[0],
+            episode.episode.start_position[2],
+            episode.episode.start_yaw(),
+        );
+        let radius = episode
+            .episode
+            .goals
+            .first()
+            .map(|g| g.radius)
+            .filter(|r| *r > 0.0)
+            .unwrap_or(cfg.success_radius_m);
+        Ok(Session {
+            id,
+            episode,
+            world,
+            field,
+            motion: cfg.motion(),
+            renderer: Renderer::new(cfg.render())?,
+            pose,
+            poses: vec![pose],
+            actions_taken: 0,
+            max_actions: cfg.max_actions,
+            stop_called: false,
+            collisions: 0,
+            success_radius_m: radius,
+            last_used: Instant::now(),
+        })
+    }
+
+    pub fn is_over(&self) -> bool {
+        self.stop_called || self.actions_taken >= self.max_actions
+    }
+
+    pub fn actions_taken(&self) -> u32 {
+        self.actions_taken
+    }
+
+    pub fn actions_remaining(&self) -> u32 {
+        self.max_actions.saturating_sub(self.actions_taken)
+    }
+
+    /// Renders the current view; RGB only leaves this function.
+    pub fn render_rgb(&mut self) -> Vec<u8> {
+        self.last_used = Instant::now();
+        self.renderer.render(&self.world, &self.pose).rgb.clone()
+    }
+
+    /// Executes one action. STOP ends the episode; so does the action limit.
+    pub fn step(&mut self, action: Action) -> Result<(), SessionError> {
+        self.last_used = Instant::now();
+        if self.is_over() {
+            return Err(SessionError::EpisodeOver(self.id.clone()));
+        }
+        self.actions_taken += 1;
+        if action == Action::Stop {
+            self.stop_called = true;
+        } else {
+            let out = navi_world::step(self.world.nav(), &self.pose, action, &self.motion);
+            if out.collided {
+                self.collisions += 1;
+            }
+            self.pose = out.pose;
+        }
+        self.poses.push(self.pose);
+        Ok(())
+    }
+
+    /// VLN-CE metrics of the episode so far (evaluator side).
+    pub fn metrics(&self) -> Result<(EpisodeMetrics, u32, bool), SessionError> {
+        let positions: Vec<[f32; 3]> = self.poses.iter().map(|p| p.position).collect();
+        let reference: Vec<[f32; 3]> = match &self.episode.gt {
+            Some(gt) if !gt.locations.is_empty() => gt.locations.clone(),
+            _ => self.episode.episode.reference_path.clone(),
+        };
+        let mut trace = EpisodeTrace::new(&positions, self.stop_called, &reference);
+        trace.success_radius = self.success_radius_m;
+        let start = self.episode.episode.start_position;
+        trace.start_goal_geodesic = Some(self.geodesic(start, None));
+        let last = positions.last().copied();
+        let radius = self.success_radius_m;
+        let m = episode_metrics(&trace, &|p: [f32; 3]| {
+            // The smoothed path is exact to a few cm; the grid field reads up to ~8 %
+            // high. Use the exact one wherever a threshold or the final NE depends on it.
+            let near = if Some(p) == last { None } else { Some(radius) };
+            self.geodesic(p, near)
+        })?;
+        Ok((m, self.collisions, self.stop_called))
+    }
+
+    /// Geodesic distance to the goal. With `near_radius`, points clearly farther than
+    /// it get the fast grid estimate (an overestimate by at most ~8 %).
+    fn geodesic(&self, p: [f32; 3], near_radius: Option<f32>) -> f32 {
+        let fast = self.field.distance(p[0], p[2]);
+        if !fast.is_finite() {
+            return f32::INFINITY;
+        }
+        if near_radius.is_some_and(|r| fast / 1.09 > r + 0.05) {
+            return fast;
+        }
+        self.world
+            .nav()
+            .geodesic_on_field(&self.field, p)
+            .unwrap_or(fast)
+    }
+
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    pub fn reference_path(&self) -> &[[f32; 3]] {
+        &self.episode.episode.reference_path
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn success_radius_m(&self) -> f32 {
+        self.success_radius_m
+    }
+}
+
+/// The open sessions, bounded, with idle reclamation.
+pub struct SessionStore {
+    sessions: Mutex<HashMap<String, Arc<Mutex<Session>>>>,
+    limit: usize,
+    idle_timeout: Duration,
+}
+
+impl SessionStore {
+    pub fn new(limit: usize, idle_timeout: Duration) -> Self {
+        SessionStore {
+            sessions: Mutex::new(HashMap::new()),
+            limit,
+            idle_timeout,
+        }
+    }
+
+    /// Drops sessions idle for longer than the timeout; returns how many.
+    pub fn reclaim_idle(&self) -> usize {
+        let Ok(mut map) = self.sessions.lock() else {
+            return 0;
+        };
+        let before = map.len();
+        let timeout = self.idle_timeout;
+        map.retain(|_, s| match s.try_lock() {
+            Ok(s) => s.last_used.elapsed() < timeout,
+            // In use right now: certainly not idle.
+            Err(_) => true,
+        });
+        before - map.len()
+    }
+
+    pub fn insert(&self, session: Session) -> Result<Arc<Mutex<Session>>, SessionError> {
+        let reclaimed = self.reclaim_idle();
+        if reclaimed > 0 {
+            tracing::info!(reclaimed, "reclaimed idle sessions");
+        }
+        let mut map = self.sessions.lock().map_err(|_| SessionError::Poisoned)?;
+        if map.len() >= self.limit {
+            return Err(SessionError::TooManySessions {
+                open: map.len(),
+                limit: self.limit,
+            });
+        }
+        let id = session.id.clone();
+        let s = Arc::new(Mutex::new(session));
+        map.insert(id, s.clone());
+        Ok(s)
+    }
+
+    pub fn get(&self, id: &str) -> Result<Arc<Mutex<Session>>, SessionError> {
+        let map = self.sessions.lock().map_err(|_| SessionError::Poisoned)?;
+        map.get(id)
+            .cloned()
+            .ok_or_else(|| SessionError::UnknownSession(id.to_string()))
+    }
+
+    pub fn remove(&self, id: &str) -> Result<(), SessionError> {
+        let mut map = self.sessions.lock().map_err(|_| SessionError::Poisoned)?;
+        map.remove(id)
+            .map(|_| ())
+            .ok_or_else(|| SessionError::UnknownSession(id.to_string()))
+    }
+
+    pub fn len(&self) -> usize {
+        self.sessions.lock().map(|m| m.len()).unwrap_or(0)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
