@@ -154,7 +154,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn bench(
+async fn bench(
     json: bool,
     frames: usize,
     width: usize,
@@ -214,7 +214,10 @@ fn bench(
         lat.push(t.elapsed().as_secs_f64() * 1e3);
     }
     lat.sort_by(f64::total_cmp);
+    let grpc = grpc_step_latency(frames.min(2000), common).await?;
     let report = serde_json::json!({
+        "grpc_step_p50_ms": percentile(&grpc, 0.5),
+        "grpc_step_p99_ms": percentile(&grpc, 0.99),
         "fps": fps,
         "frames": frames,
         "width": width,
@@ -229,12 +232,60 @@ fn bench(
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{frames} frames at {width}x{height} on one thread: {fps:.0} frames/s; step (motion + render) p50 {:.3} ms, p99 {:.3} ms",
+            "{frames} frames at {width}x{height} on one thread: {fps:.0} frames/s; step (motion + render) p50 {:.3} ms, p99 {:.3} ms; over gRPC (loopback, raw RGB) p50 {:.3} ms, p99 {:.3} ms",
             percentile(&lat, 0.5),
-            percentile(&lat, 0.99)
+            percentile(&lat, 0.99),
+            percentile(&grpc, 0.5),
+            percentile(&grpc, 0.99)
         );
     }
     Ok(())
+}
+
+/// Step round trips through the real gRPC service on loopback (one client, serial).
+async fn grpc_step_latency(n: usize, common: &Common) -> anyhow::Result<Vec<f64>> {
+    use navi_proto::v1::{Action, ResetRequest, StepRequest};
+    let cfg = SimConfig {
+        seed: common.seed,
+        episodes_per_split: 1,
+        max_actions: (n + 1) as u32,
+        ..SimConfig::default()
+    };
+    let listener = navi_service::runner::bind(&cfg.server).await?;
+    let addr = format!("http://{}", listener.local_addr()?);
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(navi_sim::run(cfg, listener, async {
+        let _ = rx.await;
+    }));
+    let channel = navi_service::runner::endpoint(&addr)?.connect().await?;
+    let mut env = navi_proto::v1::environment_client::EnvironmentClient::new(channel)
+        .max_decoding_message_size(64 << 20);
+    let reset = env
+        .reset(ResetRequest {
+            split: "val_unseen".into(),
+            episode_id: "0".into(),
+        })
+        .await?
+        .into_inner();
+    let mut lat = Vec::with_capacity(n);
+    for i in 0..n {
+        let action = if i % 2 == 0 {
+            Action::TurnLeft
+        } else {
+            Action::TurnRight
+        };
+        let t = Instant::now();
+        env.step(StepRequest {
+            session_id: reset.session_id.clone(),
+            action: action as i32,
+        })
+        .await?;
+        lat.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let _ = tx.send(());
+    server.await??;
+    lat.sort_by(f64::total_cmp);
+    Ok(lat)
 }
 
 fn export(split: &str, images: usize, out: &Path, common: &Common) -> anyhow::Result<()> {
@@ -373,7 +424,7 @@ async fn main() -> anyhow::Result<()> {
             width,
             height,
             common,
-        } => bench(json, frames.max(1), width, height, &common)?,
+        } => bench(json, frames.max(1), width, height, &common).await?,
         Command::ExportDataset {
             split,
             images,
