@@ -264,3 +264,177 @@ impl SessionStore {
         self.len() == 0
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! Metrics of whole sessions on a small hand-made map, against values computed by
+    //! hand. The map: corridor A (x 0..6, z 0..1.5) and corridor B (x 4.5..6, z 1.62..7)
+    //! joined by a full-width archway at z 1.5..1.62.
+    use super::*;
+    use navi_episodes::format::{
+        EpisodeId, EpisodeInfo, Goal, Instruction, TrajectoryId, yaw_to_quaternion,
+    };
+    use navi_episodes::route::{PortalKind, RoomType};
+    use navi_world::Rect;
+
+    fn l_world() -> Arc<World> {
+        Arc::new(World::from_plan(
+            &[
+                (RoomType::Hallway, Rect::new(0.0, 0.0, 6.0, 1.5)),
+                (RoomType::Hallway, Rect::new(4.5, 1.62, 6.0, 7.0)),
+            ],
+            &[(
+                PortalKind::Archway,
+                [0, 1],
+                Rect::new(4.5, 1.5, 6.0, 1.62),
+                true,
+            )],
+            2.6,
+            0.1,
+        ))
+    }
+
+    const START: [f32; 3] = [1.0, 0.0, 0.75];
+    const GOAL: [f32; 3] = [5.25, 0.0, 6.0];
+
+    /// Shortest path from START to GOAL by hand: it wraps the inner corner (4.5, 1.5)
+    /// on a disk of the agent radius: two tangents plus the arc between them.
+    fn hand_geodesic() -> f32 {
+        let (c, r) = ([4.5f32, 1.5f32], 0.1f32);
+        let da = ((START[0] - c[0]).powi(2) + (START[2] - c[1]).powi(2)).sqrt();
+        let db = ((GOAL[0] - c[0]).powi(2) + (GOAL[2] - c[1]).powi(2)).sqrt();
+        // Angle at the corner between the directions to START and to GOAL, minus the
+        // parts of it the two tangents already cover, is the arc on the disk.
+        let ang_a = (START[2] - c[1]).atan2(START[0] - c[0]);
+        let ang_b = (GOAL[2] - c[1]).atan2(GOAL[0] - c[0]);
+        let arc = (ang_a - ang_b).abs() - (r / da).acos() - (r / db).acos();
+        (da * da - r * r).sqrt() + (db * db - r * r).sqrt() + r * arc.max(0.0)
+    }
+
+    fn session(start_yaw: f32, max_actions: u32) -> Session {
+        let ep = R2rEpisode {
+            episode_id: EpisodeId::from(1),
+            trajectory_id: TrajectoryId::from(1),
+            scene_id: "test/l".into(),
+            start_position: START,
+            start_rotation: yaw_to_quaternion(start_yaw),
+            info: EpisodeInfo {
+                geodesic_distance: 0.0,
+                extra: Default::default(),
+            },
+            goals: vec![Goal {
+                position: GOAL,
+                radius: 3.0,
+                extra: Default::default(),
+            }],
+            instruction: Instruction {
+                instruction_text: "go".into(),
+                instruction_tokens: None,
+                extra: Default::default(),
+            },
+            reference_path: vec![START, [4.5, 0.0, 1.5], GOAL],
+            extra: Default::default(),
+        };
+        let cfg = SimConfig {
+            max_actions,
+            ..SimConfig::default()
+        };
+        Session::new(
+            "s".into(),
+            EpisodeRef {
+                split: "t".into(),
+                episode: ep,
+                gt: None,
+            },
+            l_world(),
+            &cfg,
+        )
+        .expect("session")
+    }
+
+    fn run(s: &mut Session, plan: &[(Action, usize)]) {
+        for (a, n) in plan {
+            for _ in 0..*n {
+                s.step(*a).expect("step");
+            }
+        }
+    }
+
+    // Facing +x is yaw -90 degrees; 6 right turns of 15 degrees face +z (yaw 180).
+    const EAST: f32 = -std::f32::consts::FRAC_PI_2;
+
+    #[test]
+    fn walk_around_the_corner_and_stop_near_the_goal() {
+        let mut s = session(EAST, 500);
+        run(
+            &mut s,
+            &[
+                (Action::MoveForward, 16),
+                (Action::TurnRight, 6),
+                (Action::MoveForward, 12),
+                (Action::Stop, 1),
+            ],
+        );
+        let (m, collisions, stop) = s.metrics().expect("metrics");
+        assert!(stop && s.is_over());
+        assert_eq!(collisions, 0);
+        assert_eq!(m.steps, 35);
+        // end at (5.0, 3.75): a straight line of sight to the goal
+        let ne = ((5.25f32 - 5.0).powi(2) + (6.0f32 - 3.75).powi(2)).sqrt();
+        assert!((m.ne_m - ne).abs() < 0.03, "ne {} vs {ne}", m.ne_m);
+        assert!((m.path_length_m - 7.0).abs() < 1e-3, "{}", m.path_length_m);
+        let l = hand_geodesic();
+        assert!(
+            (m.start_goal_geodesic_m - l).abs() < 0.05,
+            "l {} vs {l}",
+            m.start_goal_geodesic_m
+        );
+        assert!(m.success && m.oracle_success);
+        // SPL = S * l / max(l, p) with p = 7.0 < l
+        assert!((m.spl - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn stopping_at_the_start_fails_with_ne_equal_to_the_geodesic() {
+        let mut s = session(EAST, 500);
+        run(&mut s, &[(Action::Stop, 1)]);
+        let (m, _, _) = s.metrics().expect("metrics");
+        let l = hand_geodesic();
+        assert!((m.ne_m - l).abs() < 0.05, "{} vs {l}", m.ne_m);
+        assert!(!m.success && !m.oracle_success);
+        assert_eq!((m.spl, m.path_length_m), (0.0, 0.0));
+    }
+
+    #[test]
+    fn reaching_without_stop_is_oracle_success_only() {
+        let mut s = session(EAST, 34);
+        run(
+            &mut s,
+            &[
+                (Action::MoveForward, 16),
+                (Action::TurnRight, 6),
+                (Action::MoveForward, 12),
+            ],
+        );
+        assert!(s.is_over(), "the action limit ends the episode");
+        assert!(matches!(
+            s.step(Action::Stop),
+            Err(SessionError::EpisodeOver(_))
+        ));
+        let (m, _, stop) = s.metrics().expect("metrics");
+        assert!(!stop);
+        assert!(m.oracle_success && !m.success);
+        assert_eq!(m.spl, 0.0);
+    }
+
+    #[test]
+    fn walking_into_a_wall_slides_and_counts_collisions() {
+        // Facing -z (yaw 0) from z = 0.75: the wall at z = 0 stops the body at the agent
+        // radius, 0.65 m later.
+        let mut s = session(0.0, 500);
+        run(&mut s, &[(Action::MoveForward, 6)]);
+        let (m, collisions, _) = s.metrics().expect("metrics");
+        assert!((m.path_length_m - 0.65).abs() < 0.03, "{}", m.path_length_m);
+        assert!(collisions >= 3, "{collisions}");
+    }
+}
