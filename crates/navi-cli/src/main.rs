@@ -24,8 +24,29 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Evaluations that print figures.
+    Eval {
+        #[command(subcommand)]
+        what: Eval,
+    },
     /// Lists every gRPC service and method of the navi.v1 contracts.
     Services {
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// The real R2R-CE instructions shipped beside the repository.
+const OPENNAV: &str = "../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz";
+
+#[derive(Subcommand)]
+enum Eval {
+    /// navi-rules decomposition over an R2R-CE file: sub-goal, entity, direction and
+    /// coverage statistics (key `instructions`: how many were read).
+    Decompose {
+        /// R2R-CE episode file, gzipped or not.
+        #[arg(long, default_value = OPENNAV)]
+        episodes: std::path::PathBuf,
         #[arg(long)]
         json: bool,
     },
@@ -81,10 +102,34 @@ fn print_services(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One JSON document with `--json`; otherwise a line per top-level key.
+fn print_report(report: &serde_json::Value, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(report)?);
+        return Ok(());
+    }
+    match report.as_object() {
+        Some(map) => {
+            for (k, v) in map {
+                println!("{k:<24} {}", serde_json::to_string(v)?);
+            }
+        }
+        None => println!("{report}"),
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Services { json } => print_services(json),
+        Command::Eval {
+            what: Eval::Decompose { episodes, json },
+        } => {
+            let report = navi_reasoning::decompose_report(&episodes)
+                .with_context(|| format!("decomposing {}", episodes.display()))?;
+            print_report(&report, json)
+        }
         Command::Demo { json } => {
             if !json {
                 println!(

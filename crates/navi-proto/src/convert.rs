@@ -396,6 +396,34 @@ impl TryFrom<v1::AssociateResponse> for d::Association {
     }
 }
 
+
+// ---- association kinds (reasoning) ----
+
+impl TryFrom<v1::AssociationKind> for d::AssociationKind {
+    type Error = ConversionError;
+    fn try_from(a: v1::AssociationKind) -> Result<Self, Self::Error> {
+        match a {
+            v1::AssociationKind::Same => Ok(d::AssociationKind::Same),
+            v1::AssociationKind::New => Ok(d::AssociationKind::New),
+            v1::AssociationKind::Ambiguous => Ok(d::AssociationKind::Ambiguous),
+            v1::AssociationKind::Unspecified => Err(ConversionError::InvalidEnum {
+                field: "association",
+                value: a as i32,
+            }),
+        }
+    }
+}
+
+impl From<d::AssociationKind> for v1::AssociationKind {
+    fn from(a: d::AssociationKind) -> Self {
+        match a {
+            d::AssociationKind::Same => v1::AssociationKind::Same,
+            d::AssociationKind::New => v1::AssociationKind::New,
+            d::AssociationKind::Ambiguous => v1::AssociationKind::Ambiguous,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

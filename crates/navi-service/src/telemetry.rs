@@ -135,3 +135,39 @@ pub(crate) fn server_span(headers: &http::HeaderMap, path: &str) -> tracing::Spa
     let _ = span.set_parent(parent);
     span
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opentelemetry::trace::TraceContextExt;
+
+    #[test]
+    fn trace_context_crosses_a_grpc_hop() {
+        opentelemetry::global::set_text_map_propagator(TraceContextPropagator::new());
+        let provider = SdkTracerProvider::builder().build();
+        let subscriber = tracing_subscriber::registry()
+            .with(tracing_opentelemetry::layer().with_tracer(provider.tracer("test")));
+        tracing::subscriber::with_default(subscriber, || {
+            let client_span = tracing::info_span!("client.call");
+            let _entered = client_span.enter();
+            let trace_id = client_span.context().span().span_context().trace_id();
+            assert_ne!(trace_id, opentelemetry::trace::TraceId::INVALID);
+
+            // client side: the interceptor writes traceparent into the metadata
+            let req = inject(tonic::Request::new(())).expect("inject");
+            let tp = req
+                .metadata()
+                .get("traceparent")
+                .and_then(|v| v.to_str().ok())
+                .expect("traceparent header")
+                .to_string();
+            assert!(tp.contains(&trace_id.to_string()), "{tp}");
+
+            // server side: the runner's span continues the same trace
+            let mut headers = http::HeaderMap::new();
+            headers.insert("traceparent", tp.parse().expect("header value"));
+            let server = server_span(&headers, "/navi.v1.Environment/Step");
+            assert_eq!(server.context().span().span_context().trace_id(), trace_id);
+        });
+    }
+}

@@ -1,1 +1,28 @@
-//! The reasoning service (being built).
+//! The reasoning service: Decompose, RankViews, RefineView, VerifyProgress and
+//! Describe over a named backbone, either an OpenAI-compatible VLM (real prompts,
+//! images as base64 parts, JSON answers validated with one repair round, retries,
+//! per-backbone concurrency and rate limits, costs, a Redis response cache) or the
+//! built-in rule-based backbone `navi-rules`. The crate also holds the VLM emulator
+//! that speaks the same protocol, and the decomposition report.
+//!
+//! It must never hold state that outlives a request beyond the cache (it is
+//! stateless and scales by replicas), never log an API key, and never fail a call
+//! because Redis is down.
+
+pub mod backbone;
+pub mod config;
+pub mod emulator;
+pub mod error;
+pub mod limiter;
+pub mod model;
+pub mod openai;
+pub mod prompts;
+pub mod report;
+pub mod rules;
+pub mod service;
+
+pub use backbone::{Reasoner, Registry};
+pub use config::{BackboneConfig, ReasoningConfig};
+pub use error::ReasoningError;
+pub use report::{decompose_report, decompose_report_for};
+pub use service::{run, run_with_evidence};
