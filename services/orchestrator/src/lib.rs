@@ -1,0 +1,16 @@
+//! The orchestrator: the Navi-Agent loop (decompose, select a target, move by point
+//! tracking, associate, verify, explore) over the service cluster, and the episode
+//! runner that scores finished episodes.
+//!
+//! The loop talks to a body only through the [`Body`] trait, whose simulator
+//! implementation holds an `Environment` client and nothing else: the loop has no way
+//! to reach the Evaluator, a pose or a depth value. Only [`runner`] (after the
+//! episode) holds an Evaluator client.
+
+pub mod agent;
+pub mod body;
+pub mod graph;
+pub mod runner;
+
+pub use agent::{AgentConfig, AgentError, EpisodeOutcome, Services, run_episode};
+pub use body::{Body, EnvironmentBody};

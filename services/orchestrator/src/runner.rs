@@ -1,0 +1,147 @@
+//! The episode runner: opens an Environment session, runs the loop on it, and only
+//! then asks the Evaluator how it went. The loop itself never sees the Evaluator.
+
+use crate::agent::{AgentConfig, EpisodeOutcome, Services, run_episode};
+use crate::body::EnvironmentBody;
+use navi_proto::v1;
+use navi_proto::v1::environment_client::EnvironmentClient;
+use navi_proto::v1::evaluator_client::EvaluatorClient;
+use std::time::Instant;
+use tonic::transport::Channel;
+
+/// One scored episode.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct EpisodeResult {
+    pub episode_id: String,
+    pub success: bool,
+    pub oracle_success: bool,
+    pub ne_m: f64,
+    pub spl: f64,
+    pub ndtw: f64,
+    pub path_length_m: f64,
+    pub actions: u32,
+    pub wall_time_s: f64,
+    pub outcome: EpisodeOutcome,
+    pub error: Option<String>,
+}
+
+/// Aggregate figures (SR/OSR/SPL as fractions).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub errors: usize,
+    pub sr: f64,
+    pub osr: f64,
+    pub ne: f64,
+    pub spl: f64,
+    pub ndtw: f64,
+    pub mean_actions: f64,
+    pub vlm_calls: u32,
+    pub cost_usd: f64,
+}
+
+pub fn summarise(results: &[EpisodeResult]) -> Summary {
+    let ok: Vec<&EpisodeResult> = results.iter().filter(|r| r.error.is_none()).collect();
+    let n = ok.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&EpisodeResult) -> f64| ok.iter().map(|r| f(r)).sum::<f64>() / n;
+    Summary {
+        episodes: results.len(),
+        errors: results.len() - ok.len(),
+        sr: mean(&|r| f64::from(u8::from(r.success))),
+        osr: mean(&|r| f64::from(u8::from(r.oracle_success))),
+        ne: mean(&|r| r.ne_m),
+        spl: mean(&|r| r.spl),
+        ndtw: mean(&|r| r.ndtw),
+        mean_actions: mean(&|r| f64::from(r.actions)),
+        vlm_calls: ok.iter().map(|r| r.outcome.vlm_calls).sum(),
+        cost_usd: ok.iter().map(|r| r.outcome.cost_usd).sum(),
+    }
+}
+
+/// Runs one episode end to end and scores it.
+pub async fn run_one(
+    env: EnvironmentClient<Channel>,
+    mut eval: EvaluatorClient<Channel>,
+    mut services: Services,
+    split: &str,
+    episode_id: &str,
+    cfg: &AgentConfig,
+) -> EpisodeResult {
+    let started = Instant::now();
+    let mut result = EpisodeResult {
+        episode_id: episode_id.to_string(),
+        success: false,
+        oracle_success: false,
+        ne_m: f64::NAN,
+        spl: 0.0,
+        ndtw: 0.0,
+        path_length_m: 0.0,
+        actions: 0,
+        wall_time_s: 0.0,
+        outcome: EpisodeOutcome::default(),
+        error: None,
+    };
+    let (mut body, session) = match EnvironmentBody::reset(env.clone(), split, episode_id).await {
+        Ok(b) => b,
+        Err(e) => {
+            result.error = Some(e.to_string());
+            return result;
+        }
+    };
+    match run_episode(&mut body, &mut services, cfg).await {
+        Ok(o) => result.outcome = o,
+        Err(e) => result.error = Some(e.to_string()),
+    }
+    match eval
+        .episode_metrics(v1::EpisodeMetricsRequest {
+            session_id: session.clone(),
+        })
+        .await
+    {
+        Ok(m) => {
+            let m = m.into_inner();
+            result.success = m.success;
+            result.oracle_success = m.oracle_success;
+            result.ne_m = m.distance_to_goal_m;
+            result.spl = m.spl;
+            result.ndtw = m.ndtw;
+            result.path_length_m = m.path_length_m;
+            result.actions = m.steps;
+        }
+        Err(e) => result.error = Some(format!("evaluator: {e}")),
+    }
+    let mut env = env;
+    if let Err(e) = env
+        .close(v1::CloseRequest {
+            session_id: session,
+        })
+        .await
+    {
+        tracing::warn!(error = %e, "closing the session failed");
+    }
+    result.wall_time_s = started.elapsed().as_secs_f64();
+    result
+}
+
+/// Runs episodes with at most `concurrency` at once.
+pub async fn run_many(
+    env: EnvironmentClient<Channel>,
+    eval: EvaluatorClient<Channel>,
+    services: Services,
+    split: &str,
+    episode_ids: &[String],
+    cfg: &AgentConfig,
+    concurrency: usize,
+) -> Vec<EpisodeResult> {
+    use futures::StreamExt;
+    futures::stream::iter(episode_ids.iter().cloned())
+        .map(|id| {
+            let (env, eval, services, cfg) =
+                (env.clone(), eval.clone(), services.clone(), cfg.clone());
+            let split = split.to_string();
+            async move { run_one(env, eval, services, &split, &id, &cfg).await }
+        })
+        .buffered(concurrency.max(1))
+        .collect()
+        .await
+}
