@@ -396,7 +396,6 @@ impl TryFrom<v1::AssociateResponse> for d::Association {
     }
 }
 
-
 // ---- association kinds (reasoning) ----
 
 impl TryFrom<v1::AssociationKind> for d::AssociationKind {
