@@ -480,3 +480,94 @@ pub async fn run_episode(
     out.anchors = graph.anchors.len();
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Records actions; shows a blank frame. Enough to check the turning arithmetic.
+    struct Recorder {
+        actions: Vec<Action>,
+        frame: v1::Image,
+        budget: u32,
+    }
+
+    #[tonic::async_trait]
+    impl Body for Recorder {
+        fn spec(&self) -> navi_domain::BodySpec {
+            navi_domain::BodySpec {
+                hfov_deg: 90.0,
+                image_width: 2,
+                image_height: 2,
+                forward_step_m: 0.25,
+                turn_step_deg: 15.0,
+                max_actions: self.budget,
+            }
+        }
+        fn instruction(&self) -> &str {
+            "walk"
+        }
+        fn frame(&self) -> &v1::Image {
+            &self.frame
+        }
+        fn actions_remaining(&self) -> u32 {
+            self.budget - self.actions.len() as u32
+        }
+        fn episode_over(&self) -> bool {
+            self.actions.len() as u32 >= self.budget
+        }
+        async fn act(&mut self, action: Action) -> Result<&v1::Image, BodyError> {
+            self.actions.push(action);
+            Ok(&self.frame)
+        }
+    }
+
+    fn recorder(budget: u32) -> Recorder {
+        Recorder {
+            actions: Vec::new(),
+            frame: v1::Image::default(),
+            budget,
+        }
+    }
+
+    #[tokio::test]
+    async fn a_scan_is_twenty_left_turns_and_views_are_reached_the_short_way() {
+        let mut body = recorder(500);
+        let mut h = Heading {
+            steps_per_view: 4,
+            facing: 0,
+        };
+        let s = scan(&mut body, &mut h).await.expect("scan");
+        assert_eq!(s.views.len(), 6);
+        assert_eq!(s.views[5].yaw_in_scan_deg, 300.0);
+        assert_eq!(body.actions, vec![Action::TurnLeft; 20]);
+        // facing view 5 (300 deg): view 0 is one view to the left, view 3 three views
+        // either way (left wins ties), view 4 one view to the right.
+        let cases = [
+            (0, Action::TurnLeft, 4),
+            (4, Action::TurnRight, 4),
+            (5, Action::TurnLeft, 0),
+        ];
+        for (view, dir, n) in cases {
+            let mut body = recorder(500);
+            let mut h = Heading {
+                steps_per_view: 4,
+                facing: 20,
+            };
+            turn(&mut body, &mut h, view * 4).await.expect("turn");
+            assert_eq!(body.actions, vec![dir; n], "to view {view}");
+            assert_eq!(h.facing, view * 4);
+        }
+    }
+
+    #[tokio::test]
+    async fn turning_stops_at_the_action_budget() {
+        let mut body = recorder(3);
+        let mut h = Heading {
+            steps_per_view: 4,
+            facing: 0,
+        };
+        turn(&mut body, &mut h, 8).await.expect("turn");
+        assert_eq!(body.actions.len(), 3);
+    }
+}
