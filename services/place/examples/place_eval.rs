@@ -1,0 +1,28 @@
+//! Place association figures, in release:
+//! `cargo run --release -p navi-place --example place_eval -- eval [pairs] [seed]`
+//! `cargo run --release -p navi-place --example place_eval -- calibrate [pairs] [seed]`
+//! `cargo run --release -p navi-place --example place_eval -- bench [anchors] [visits] [seed]`
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let num = |i: usize, d: u64| -> anyhow::Result<u64> {
+        Ok(args.get(i).map(|s| s.parse()).transpose()?.unwrap_or(d))
+    };
+    let v = match args.first().map(String::as_str) {
+        Some("calibrate") => {
+            let mut v = navi_place::calibrate(num(1, 600)? as usize, num(2, 2026)?)?;
+            if args.iter().all(|a| a != "--results")
+                && let Some(o) = v.as_object_mut()
+            {
+                o.remove("results");
+            }
+            v
+        }
+        Some("bench") => {
+            navi_place::bench(num(1, 30)? as usize, num(2, 40)? as usize, num(3, 2026)?)?
+        }
+        _ => navi_place::evaluate(num(1, 500)? as usize, num(2, 2026)?)?,
+    };
+    println!("{}", serde_json::to_string_pretty(&v)?);
+    Ok(())
+}

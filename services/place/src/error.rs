@@ -1,0 +1,74 @@
+//! The one error type of the place service, and its mapping to gRPC statuses.
+
+use navi_proto::v1::ErrorDetail;
+use navi_service::{ErrorCode, status};
+use prost::Message;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlaceError {
+    /// Bad input from a client: the field at fault and why.
+    #[error("{field}: {reason}")]
+    Invalid { field: String, reason: String },
+    #[error("descriptor model: {0}")]
+    Model(String),
+    #[error("opencv: {0}")]
+    OpenCv(#[from] opencv::Error),
+    #[error(transparent)]
+    Image(#[from] navi_domain::ImageError),
+    #[error("simulator: {0}")]
+    World(String),
+    #[error(transparent)]
+    Config(#[from] navi_service::ConfigError),
+    #[error("cache: {0}")]
+    Cache(#[from] navi_cache::CacheError),
+    #[error(transparent)]
+    Serve(#[from] navi_service::ServeError),
+    #[error("internal: {0}")]
+    Internal(String),
+}
+
+impl PlaceError {
+    pub fn invalid(field: &str, reason: impl Into<String>) -> Self {
+        PlaceError::Invalid {
+            field: field.to_string(),
+            reason: reason.into(),
+        }
+    }
+
+    pub fn to_status(&self) -> tonic::Status {
+        match self {
+            PlaceError::Invalid { field, reason } => {
+                // Oversized input is still the caller's fault: InvalidArgument, with a
+                // machine code that says which kind.
+                let code = if reason.contains("larger than") || reason.contains("more than") {
+                    "payload_too_large"
+                } else {
+                    "invalid_argument"
+                };
+                let detail = ErrorDetail {
+                    code: code.into(),
+                    message: self.to_string(),
+                    field: field.clone(),
+                };
+                tonic::Status::with_details(
+                    tonic::Code::InvalidArgument,
+                    self.to_string(),
+                    detail.encode_to_vec().into(),
+                )
+            }
+            PlaceError::Image(_) => status(
+                ErrorCode::InvalidArgument,
+                "invalid_image",
+                self.to_string(),
+            ),
+            PlaceError::Model(_) => status(ErrorCode::Internal, "model_failed", self.to_string()),
+            _ => status(ErrorCode::Internal, "internal", self.to_string()),
+        }
+    }
+}
+
+impl From<PlaceError> for tonic::Status {
+    fn from(e: PlaceError) -> Self {
+        e.to_status()
+    }
+}
