@@ -1,6 +1,8 @@
 //! `navi`: the command line of Navi. Every subcommand prints a human summary, or one
 //! JSON document with `--json` for machines.
 
+use navi_cli::cluster;
+
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use prost::Message;
@@ -18,11 +20,63 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The main job. Until the orchestrator lands it checks the build and lists the
-    /// services of the contracts.
+    /// The main job: starts every service in this process (each on its own gRPC
+    /// port), runs val_unseen episodes of the built-in benchmark through them with
+    /// navi-rules answering over the OpenAI protocol (the VLM emulator), and prints
+    /// SR / OSR / NE / SPL.
     Demo {
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Exploration budget (outward hops); 0 is the paper's "no graph" ablation.
+        #[arg(long, default_value_t = 1)]
+        hops: u32,
+        /// `emulator` (OpenAI protocol) or `navi-rules` (in-process rules).
+        #[arg(long, default_value = "emulator")]
+        backbone: String,
+        #[arg(long, default_value_t = 4)]
+        concurrency: usize,
+        /// Where the JSON report goes.
+        #[arg(long, default_value = ".navi/reports")]
+        report_dir: std::path::PathBuf,
         #[arg(long)]
         json: bool,
+    },
+    /// Runs the episodes of an R2R-CE file (gzipped or not) through the in-process
+    /// cluster; scenes the built-in simulator cannot build are reported per episode.
+    Run {
+        /// R2R-CE file to run in the in-process cluster.
+        #[arg(long, conflicts_with = "environment")]
+        episodes: Option<std::path::PathBuf>,
+        /// Split to run on the environment (built-in: train, val_seen, val_unseen).
+        #[arg(long)]
+        split: Option<String>,
+        /// Use running services instead of starting them: gRPC URLs of each.
+        #[arg(long, requires_all = ["reasoning", "localnav", "place"])]
+        environment: Option<String>,
+        #[arg(long)]
+        reasoning: Option<String>,
+        #[arg(long)]
+        localnav: Option<String>,
+        #[arg(long)]
+        place: Option<String>,
+        /// At most this many episodes, in file order.
+        #[arg(long, default_value_t = 1000)]
+        limit: usize,
+        #[arg(long, default_value_t = 1)]
+        hops: u32,
+        #[arg(long, default_value = "emulator")]
+        backbone: String,
+        #[arg(long, default_value_t = 4)]
+        concurrency: usize,
+        #[arg(long, default_value = ".navi/reports")]
+        report_dir: std::path::PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Benchmarks that print figures.
+    Bench {
+        #[command(subcommand)]
+        what: Bench,
     },
     /// Evaluations that print figures.
     Eval {
@@ -40,7 +94,40 @@ enum Command {
 const OPENNAV: &str = "../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz";
 
 #[derive(Subcommand)]
+enum Bench {
+    /// Per-step latency of a motion segment (decode + track + policy + stream round
+    /// trip) at 224x224 through the real LocalNav gRPC stream: `p50_ms`, `p99_ms`.
+    Localnav {
+        #[arg(long, default_value_t = 2000)]
+        steps: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
 enum Eval {
+    /// Motion segments in the built-in simulator through the real LocalNav service:
+    /// arrival rate, distance gap and lateral error.
+    Localnav {
+        #[arg(long, default_value_t = 200)]
+        segments: usize,
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Place association on val_unseen revisit pairs (true revisits within 1 m at any
+    /// heading, look-alike rooms, neighbours > 3 m apart): accuracy, precision,
+    /// recall and F1 for SAME, and the AMBIGUOUS rate.
+    Place {
+        #[arg(long, default_value_t = 500)]
+        pairs: usize,
+        #[arg(long, default_value_t = 2026)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// navi-rules decomposition over an R2R-CE file: sub-goal, entity, direction and
     /// coverage statistics (key `instructions`: how many were read).
     Decompose {
@@ -102,6 +189,17 @@ fn print_services(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn telemetry() -> anyhow::Result<navi_service::telemetry::TelemetryGuard> {
+    let src = navi_service::EnvSource::from_process()?;
+    let global = navi_service::GlobalConfig::from_source(&src)?;
+    // Keep the demo quiet unless asked: warnings only by default.
+    let global = navi_service::GlobalConfig {
+        log: std::env::var("NAVI_LOG").unwrap_or_else(|_| "warn".into()),
+        ..global
+    };
+    Ok(navi_service::telemetry::init(&global, "navi")?)
+}
+
 /// One JSON document with `--json`; otherwise a line per top-level key.
 fn print_report(report: &serde_json::Value, json: bool) -> anyhow::Result<()> {
     if json {
@@ -119,10 +217,196 @@ fn print_report(report: &serde_json::Value, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What `navi demo` and `navi run` share.
+struct RunArgs {
+    /// An R2R-CE file to run instead of the built-in val_unseen split.
+    dataset: Option<std::path::PathBuf>,
+    /// The split to run on a remote environment.
+    split: Option<String>,
+    remote: Option<cluster::Remote>,
+    episodes: usize,
+    hops: u32,
+    backbone: String,
+    concurrency: usize,
+    report_dir: std::path::PathBuf,
+    json: bool,
+}
+
+async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
+    let RunArgs {
+        dataset,
+        split: remote_split,
+        remote,
+        episodes,
+        hops,
+        backbone,
+        concurrency,
+        report_dir,
+        json,
+    } = args;
+    let split: &str = match (&dataset, &remote_split) {
+        (Some(_), _) => "run",
+        (None, Some(s)) => s.as_str(),
+        (None, None) => "val_unseen",
+    };
+    let redis_url = std::env::var("NAVI_REDIS_URL")
+        .ok()
+        .or_else(|| Some("redis://127.0.0.1:6379".into()));
+    let sim = navi_sim::SimConfig {
+        episodes_per_split: episodes.max(1),
+        datasets: dataset
+            .iter()
+            .map(|p| ("run".to_string(), p.clone()))
+            .collect(),
+        ..navi_sim::SimConfig::default()
+    };
+    let started = std::time::Instant::now();
+    let mut cluster = match &remote {
+        Some(r) => cluster::Cluster::connect(r).await?,
+        None => {
+            cluster::Cluster::start(cluster::ClusterOptions {
+                sim,
+                emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+                redis_url,
+            })
+            .await?
+        }
+    };
+    if !json && remote.is_none() {
+        println!("navi: services on loopback");
+        for (name, addr) in &cluster.addrs {
+            println!("  {name:<22} {addr}");
+        }
+    }
+    let list = cluster
+        .env
+        .list_episodes(navi_proto::v1::ListEpisodesRequest {
+            split: split.into(),
+            page_size: episodes.min(1000) as u32,
+            page_token: String::new(),
+        })
+        .await
+        .with_context(|| format!("listing the episodes of {split}"))?
+        .into_inner();
+    let ids: Vec<String> = list
+        .episodes
+        .into_iter()
+        .map(|e| e.episode_id)
+        .take(episodes)
+        .collect();
+    let cfg = navi_orchestrator::AgentConfig {
+        backbone,
+        hops,
+        ..navi_orchestrator::AgentConfig::default()
+    };
+    let results = navi_orchestrator::runner::run_many(
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        cluster.services.clone(),
+        split,
+        &ids,
+        &cfg,
+        concurrency,
+    )
+    .await;
+    let summary = navi_orchestrator::runner::summarise(&results);
+    std::fs::create_dir_all(&report_dir)
+        .with_context(|| format!("creating {}", report_dir.display()))?;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let report_path = report_dir.join(format!("{split}-{stamp}.json"));
+    let report = serde_json::json!({
+        "split": split,
+        "dataset": dataset,
+        "config": cfg,
+        "summary": summary,
+        "wall_time_s": started.elapsed().as_secs_f64(),
+        "episodes": results,
+    });
+    std::fs::write(&report_path, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", report_path.display()))?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "sr": summary.sr, "osr": summary.osr, "ne": summary.ne, "spl": summary.spl,
+                "summary": summary, "report": report_path, "episodes": results,
+            }))?
+        );
+    } else {
+        println!(
+            "\n{:<8} {:>7} {:>7} {:>7} {:>6} {:>7} {:>6}  error",
+            "episode", "success", "oracle", "NE m", "SPL", "actions", "cycles"
+        );
+        for r in &results {
+            println!(
+                "{:<8} {:>7} {:>7} {:>7.2} {:>6.2} {:>7} {:>6}  {}",
+                r.episode_id,
+                r.success,
+                r.oracle_success,
+                r.ne_m,
+                r.spl,
+                r.actions,
+                r.outcome.cycles,
+                r.error.as_deref().unwrap_or("")
+            );
+        }
+        println!(
+            "\n{} episodes ({} errors): SR {:.1} %  OSR {:.1} %  NE {:.2} m  SPL {:.3}  ({} VLM calls, {:.1} s)",
+            summary.episodes,
+            summary.errors,
+            summary.sr * 100.0,
+            summary.osr * 100.0,
+            summary.ne,
+            summary.spl,
+            summary.vlm_calls,
+            started.elapsed().as_secs_f64()
+        );
+        println!("report: {}", report_path.display());
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    let _telemetry = telemetry()?;
     match cli.command {
         Command::Services { json } => print_services(json),
+        Command::Bench {
+            what: Bench::Localnav { steps, json },
+        } => {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()?;
+            let report = rt
+                .block_on(navi_localnav::bench(steps))
+                .context("localnav bench")?;
+            print_report(&report, json)
+        }
+        Command::Eval {
+            what:
+                Eval::Localnav {
+                    segments,
+                    seed,
+                    json,
+                },
+        } => {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()?;
+            let report = rt
+                .block_on(navi_localnav::evaluate_segments(segments, seed))
+                .context("localnav evaluation")?;
+            print_report(&report, json)
+        }
+        Command::Eval {
+            what: Eval::Place { pairs, seed, json },
+        } => {
+            let report = navi_place::evaluate(pairs, seed).context("place evaluation")?;
+            print_report(&report, json)
+        }
         Command::Eval {
             what: Eval::Decompose { episodes, json },
         } => {
@@ -130,14 +414,63 @@ fn main() -> anyhow::Result<()> {
                 .with_context(|| format!("decomposing {}", episodes.display()))?;
             print_report(&report, json)
         }
-        Command::Demo { json } => {
-            if !json {
-                println!(
-                    "navi {}: the services of the navi.v1 contracts",
-                    env!("CARGO_PKG_VERSION")
-                );
-            }
-            print_services(json)
-        }
+        Command::Demo {
+            episodes,
+            hops,
+            backbone,
+            concurrency,
+            report_dir,
+            json,
+        } => tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()?
+            .block_on(run_episodes(RunArgs {
+                dataset: None,
+                split: None,
+                remote: None,
+                episodes,
+                hops,
+                backbone,
+                concurrency,
+                report_dir,
+                json,
+            })),
+        Command::Run {
+            episodes,
+            split,
+            environment,
+            reasoning,
+            localnav,
+            place,
+            limit,
+            hops,
+            backbone,
+            concurrency,
+            report_dir,
+            json,
+        } => tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()?
+            .block_on(run_episodes(RunArgs {
+                dataset: episodes,
+                split,
+                remote: match (environment, reasoning, localnav, place) {
+                    (Some(environment), Some(reasoning), Some(localnav), Some(place)) => {
+                        Some(cluster::Remote {
+                            environment,
+                            reasoning,
+                            localnav,
+                            place,
+                        })
+                    }
+                    _ => None,
+                },
+                episodes: limit,
+                hops,
+                backbone,
+                concurrency,
+                report_dir,
+                json,
+            })),
     }
 }

@@ -89,7 +89,9 @@ pub async fn serve(
     let routes = routes.add_service(health).add_service(reflection);
     let addr = listener.local_addr().ok();
     tracing::info!(?addr, services = ?served, "serving");
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    // Server::tcp_nodelay only applies to listeners tonic binds itself: set it on
+    // every accepted socket here, or each small reply waits for a delayed ACK (~40 ms).
+    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
     let shutdown = async move {
         shutdown.await;
         for name in served {

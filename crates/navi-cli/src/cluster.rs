@@ -1,0 +1,176 @@
+//! Every Navi service in one process, each on its own gRPC port (loopback, port 0),
+//! started through the same `run` functions the service binaries use.
+
+use anyhow::Context;
+use navi_orchestrator::Services;
+use navi_proto::v1::environment_client::EnvironmentClient;
+use navi_proto::v1::evaluator_client::EvaluatorClient;
+use navi_proto::v1::local_nav_client::LocalNavClient;
+use navi_proto::v1::place_client::PlaceClient;
+use navi_proto::v1::reasoning_client::ReasoningClient;
+use std::net::SocketAddr;
+use tokio::sync::oneshot;
+
+/// What the cluster needs to know.
+pub struct ClusterOptions {
+    pub sim: navi_sim::SimConfig,
+    /// Backbone name the demo uses: `emulator` (navi-rules answers over the OpenAI
+    /// protocol) or `navi-rules` (in-process rules).
+    pub emulator: navi_reasoning::emulator::EmulatorConfig,
+    pub redis_url: Option<String>,
+}
+
+pub struct Cluster {
+    pub addrs: Vec<(&'static str, SocketAddr)>,
+    pub env: EnvironmentClient<tonic::transport::Channel>,
+    pub eval: EvaluatorClient<tonic::transport::Channel>,
+    pub services: Services,
+    stops: Vec<oneshot::Sender<()>>,
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        for s in self.stops.drain(..) {
+            let _ = s.send(());
+        }
+    }
+}
+
+async fn listener() -> anyhow::Result<(tokio::net::TcpListener, SocketAddr)> {
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let a = l.local_addr()?;
+    Ok((l, a))
+}
+
+async fn channel(addr: SocketAddr) -> anyhow::Result<tonic::transport::Channel> {
+    connect_uri(&format!("http://{addr}")).await
+}
+
+const MAX_MSG: usize = 64 << 20;
+
+/// Addresses of services that already run (each its own process, or elsewhere).
+#[derive(Debug, Clone)]
+pub struct Remote {
+    pub environment: String,
+    pub reasoning: String,
+    pub localnav: String,
+    pub place: String,
+}
+
+async fn connect_uri(uri: &str) -> anyhow::Result<tonic::transport::Channel> {
+    navi_service::runner::endpoint(uri)?
+        .connect()
+        .await
+        .with_context(|| format!("connecting to {uri}"))
+}
+
+impl Cluster {
+    /// Clients of services that already run; nothing is spawned.
+    pub async fn connect(remote: &Remote) -> anyhow::Result<Cluster> {
+        let sim = connect_uri(&remote.environment).await?;
+        Ok(Cluster {
+            addrs: Vec::new(),
+            env: EnvironmentClient::new(sim.clone()).max_decoding_message_size(MAX_MSG),
+            eval: EvaluatorClient::new(sim),
+            services: Services {
+                reasoning: ReasoningClient::new(connect_uri(&remote.reasoning).await?)
+                    .max_decoding_message_size(MAX_MSG)
+                    .max_encoding_message_size(MAX_MSG),
+                localnav: LocalNavClient::new(connect_uri(&remote.localnav).await?)
+                    .max_decoding_message_size(MAX_MSG)
+                    .max_encoding_message_size(MAX_MSG),
+                place: PlaceClient::new(connect_uri(&remote.place).await?)
+                    .max_decoding_message_size(MAX_MSG)
+                    .max_encoding_message_size(MAX_MSG),
+            },
+            stops: Vec::new(),
+        })
+    }
+
+    pub async fn start(opts: ClusterOptions) -> anyhow::Result<Cluster> {
+        let mut stops = Vec::new();
+        let mut addrs = Vec::new();
+        macro_rules! spawn {
+            ($name:expr, $fut:expr) => {{
+                let (tx, rx) = oneshot::channel::<()>();
+                stops.push(tx);
+                let stop = async move {
+                    let _ = rx.await;
+                };
+                let fut = $fut(stop);
+                tokio::spawn(async move {
+                    if let Err(e) = fut.await {
+                        tracing::error!(service = $name, error = %e, "service stopped");
+                    }
+                });
+            }};
+        }
+
+        let (l, a) = listener().await?;
+        addrs.push(("vlm-emulator", a));
+        let emu = navi_reasoning::emulator::Emulator::new(opts.emulator.clone());
+        spawn!("vlm-emulator", |stop| navi_reasoning::emulator::serve(
+            emu, l, stop
+        ));
+
+        let (l, a) = listener().await?;
+        addrs.push(("environment+evaluator", a));
+        let mut sim = opts.sim.clone();
+        sim.server.max_message_bytes = MAX_MSG;
+        spawn!("sim", |stop| navi_sim::run(sim, l, stop));
+
+        let emu_addr = addrs[0].1;
+        let (l, a) = listener().await?;
+        addrs.push(("reasoning", a));
+        let mut rcfg = navi_reasoning::ReasoningConfig::ephemeral();
+        rcfg.server.max_message_bytes = MAX_MSG;
+        rcfg.redis_url = opts.redis_url.clone();
+        rcfg.cache_enabled = opts.redis_url.is_some();
+        rcfg.backbones.push(navi_reasoning::BackboneConfig::openai(
+            "emulator",
+            &format!("http://{emu_addr}/v1"),
+            &opts.emulator.model,
+        ));
+        spawn!("reasoning", |stop| navi_reasoning::run(rcfg, l, stop));
+
+        let (l, a) = listener().await?;
+        addrs.push(("localnav", a));
+        let mut lcfg = navi_localnav::LocalNavConfig::default();
+        lcfg.server.max_message_bytes = MAX_MSG;
+        spawn!("localnav", |stop| navi_localnav::run(lcfg, l, stop));
+
+        let (l, a) = listener().await?;
+        addrs.push(("place", a));
+        let mut pcfg = navi_place::PlaceConfig::default();
+        pcfg.server.max_message_bytes = MAX_MSG;
+        pcfg.redis_url = opts.redis_url.clone();
+        spawn!("place", |stop| navi_place::run(pcfg, l, stop));
+
+        let find = |name: &str| {
+            addrs
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, a)| *a)
+                .context("address")
+        };
+        let sim_ch = channel(find("environment+evaluator")?).await?;
+        let services = Services {
+            reasoning: ReasoningClient::new(channel(find("reasoning")?).await?)
+                .max_decoding_message_size(MAX_MSG)
+                .max_encoding_message_size(MAX_MSG),
+            localnav: LocalNavClient::new(channel(find("localnav")?).await?)
+                .max_decoding_message_size(MAX_MSG)
+                .max_encoding_message_size(MAX_MSG),
+            place: PlaceClient::new(channel(find("place")?).await?)
+                .max_decoding_message_size(MAX_MSG)
+                .max_encoding_message_size(MAX_MSG),
+        };
+        Ok(Cluster {
+            addrs,
+            env: EnvironmentClient::new(sim_ch.clone()).max_decoding_message_size(MAX_MSG),
+            eval: EvaluatorClient::new(sim_ch),
+            services,
+            stops,
+        })
+    }
+}
