@@ -42,8 +42,15 @@ pub struct Summary {
 
 pub fn summarise(results: &[EpisodeResult]) -> Summary {
     let ok: Vec<&EpisodeResult> = results.iter().filter(|r| r.error.is_none()).collect();
-    let n = ok.len().max(1) as f64;
-    let mean = |f: &dyn Fn(&EpisodeResult) -> f64| ok.iter().map(|r| f(r)).sum::<f64>() / n;
+    let n = ok.len() as f64;
+    // An empty sum of f64 is -0.0; with no scored episode every mean is 0.
+    let mean = |f: &dyn Fn(&EpisodeResult) -> f64| {
+        if ok.is_empty() {
+            0.0
+        } else {
+            ok.iter().map(|r| f(r)).sum::<f64>() / n
+        }
+    };
     Summary {
         episodes: results.len(),
         errors: results.len() - ok.len(),
