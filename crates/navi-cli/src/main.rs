@@ -27,19 +27,8 @@ enum Command {
     Demo {
         #[arg(long, default_value_t = 10)]
         episodes: usize,
-        /// Exploration budget (outward hops); 0 is the paper's "no graph" ablation.
-        #[arg(long, default_value_t = 1)]
-        hops: u32,
-        /// `emulator` (OpenAI protocol) or `navi-rules` (in-process rules).
-        #[arg(long, default_value = "emulator")]
-        backbone: String,
-        #[arg(long, default_value_t = 4)]
-        concurrency: usize,
-        /// Where the JSON report goes.
-        #[arg(long, default_value = ".navi/reports")]
-        report_dir: std::path::PathBuf,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        agent: AgentArgs,
     },
     /// Runs the episodes of an R2R-CE file (gzipped or not) through the in-process
     /// cluster; scenes the built-in simulator cannot build are reported per episode.
@@ -62,16 +51,8 @@ enum Command {
         /// At most this many episodes, in file order.
         #[arg(long, default_value_t = 1000)]
         limit: usize,
-        #[arg(long, default_value_t = 1)]
-        hops: u32,
-        #[arg(long, default_value = "emulator")]
-        backbone: String,
-        #[arg(long, default_value_t = 4)]
-        concurrency: usize,
-        #[arg(long, default_value = ".navi/reports")]
-        report_dir: std::path::PathBuf,
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        agent: AgentArgs,
     },
     /// Benchmarks that print figures.
     Bench {
@@ -217,6 +198,24 @@ fn print_report(report: &serde_json::Value, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Agent and output options shared by `navi demo` and `navi run`.
+#[derive(clap::Args)]
+struct AgentArgs {
+    /// Exploration budget (outward hops); 0 is the paper's "no graph" ablation.
+    #[arg(long, default_value_t = 1)]
+    hops: u32,
+    /// `emulator` (OpenAI protocol) or `navi-rules` (in-process rules).
+    #[arg(long, default_value = "emulator")]
+    backbone: String,
+    #[arg(long, default_value_t = 4)]
+    concurrency: usize,
+    /// Where the JSON report goes.
+    #[arg(long, default_value = ".navi/reports")]
+    report_dir: std::path::PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
 /// What `navi demo` and `navi run` share.
 struct RunArgs {
     /// An R2R-CE file to run instead of the built-in val_unseen split.
@@ -225,11 +224,7 @@ struct RunArgs {
     split: Option<String>,
     remote: Option<cluster::Remote>,
     episodes: usize,
-    hops: u32,
-    backbone: String,
-    concurrency: usize,
-    report_dir: std::path::PathBuf,
-    json: bool,
+    agent: AgentArgs,
 }
 
 async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
@@ -238,11 +233,14 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         split: remote_split,
         remote,
         episodes,
-        hops,
-        backbone,
-        concurrency,
-        report_dir,
-        json,
+        agent:
+            AgentArgs {
+                hops,
+                backbone,
+                concurrency,
+                report_dir,
+                json,
+            },
     } = args;
     let split: &str = match (&dataset, &remote_split) {
         (Some(_), _) => "run",
@@ -414,14 +412,7 @@ fn main() -> anyhow::Result<()> {
                 .with_context(|| format!("decomposing {}", episodes.display()))?;
             print_report(&report, json)
         }
-        Command::Demo {
-            episodes,
-            hops,
-            backbone,
-            concurrency,
-            report_dir,
-            json,
-        } => tokio::runtime::Builder::new_multi_thread()
+        Command::Demo { episodes, agent } => tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()?
             .block_on(run_episodes(RunArgs {
@@ -429,11 +420,7 @@ fn main() -> anyhow::Result<()> {
                 split: None,
                 remote: None,
                 episodes,
-                hops,
-                backbone,
-                concurrency,
-                report_dir,
-                json,
+                agent,
             })),
         Command::Run {
             episodes,
@@ -443,11 +430,7 @@ fn main() -> anyhow::Result<()> {
             localnav,
             place,
             limit,
-            hops,
-            backbone,
-            concurrency,
-            report_dir,
-            json,
+            agent,
         } => tokio::runtime::Builder::new_multi_thread()
             .enable_all()
             .build()?
@@ -466,11 +449,7 @@ fn main() -> anyhow::Result<()> {
                     _ => None,
                 },
                 episodes: limit,
-                hops,
-                backbone,
-                concurrency,
-                report_dir,
-                json,
+                agent,
             })),
     }
 }
