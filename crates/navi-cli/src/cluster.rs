@@ -6,6 +6,7 @@ use navi_orchestrator::Services;
 use navi_proto::v1::environment_client::EnvironmentClient;
 use navi_proto::v1::evaluator_client::EvaluatorClient;
 use navi_proto::v1::local_nav_client::LocalNavClient;
+use navi_proto::v1::perception_client::PerceptionClient;
 use navi_proto::v1::place_client::PlaceClient;
 use navi_proto::v1::reasoning_client::ReasoningClient;
 use std::net::SocketAddr;
@@ -25,6 +26,9 @@ pub struct Cluster {
     pub env: EnvironmentClient<tonic::transport::Channel>,
     pub eval: EvaluatorClient<tonic::transport::Channel>,
     pub services: Services,
+    /// Perception, when it runs: in-process only when the shipped navi-seg model is
+    /// present (assets/navi-seg), remote when a URL is given.
+    pub perception: Option<PerceptionClient<tonic::transport::Channel>>,
     stops: Vec<oneshot::Sender<()>>,
 }
 
@@ -55,6 +59,7 @@ pub struct Remote {
     pub reasoning: String,
     pub localnav: String,
     pub place: String,
+    pub perception: Option<String>,
 }
 
 async fn connect_uri(uri: &str) -> anyhow::Result<tonic::transport::Channel> {
@@ -82,6 +87,14 @@ impl Cluster {
                 place: PlaceClient::new(connect_uri(&remote.place).await?)
                     .max_decoding_message_size(MAX_MSG)
                     .max_encoding_message_size(MAX_MSG),
+            },
+            perception: match &remote.perception {
+                Some(uri) => Some(
+                    PerceptionClient::new(connect_uri(uri).await?)
+                        .max_decoding_message_size(MAX_MSG)
+                        .max_encoding_message_size(MAX_MSG),
+                ),
+                None => None,
             },
             stops: Vec::new(),
         })
@@ -146,6 +159,22 @@ impl Cluster {
         pcfg.redis_url = opts.redis_url.clone();
         spawn!("place", |stop| navi_place::run(pcfg, l, stop));
 
+        let mut percfg = navi_perception::PerceptionConfig::default();
+        let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
+            .join(navi_perception::navi_seg::CARD_FILE)
+            .exists();
+        if has_model {
+            let (l, a) = listener().await?;
+            addrs.push(("perception", a));
+            percfg.server.max_message_bytes = MAX_MSG;
+            spawn!("perception", |stop| navi_perception::run(percfg, l, stop));
+        } else {
+            tracing::warn!(
+                model_dir = %percfg.model_dir.display(),
+                "no navi-seg model: perception not started"
+            );
+        }
+
         let find = |name: &str| {
             addrs
                 .iter()
@@ -154,6 +183,17 @@ impl Cluster {
                 .context("address")
         };
         let sim_ch = channel(find("environment+evaluator")?).await?;
+        let perception = match find("perception") {
+            // The service loads its model before it serves: connect lazily.
+            Ok(a) => Some(
+                PerceptionClient::new(
+                    navi_service::runner::endpoint(&format!("http://{a}"))?.connect_lazy(),
+                )
+                .max_decoding_message_size(MAX_MSG)
+                .max_encoding_message_size(MAX_MSG),
+            ),
+            Err(_) => None,
+        };
         let services = Services {
             reasoning: ReasoningClient::new(channel(find("reasoning")?).await?)
                 .max_decoding_message_size(MAX_MSG)
@@ -170,6 +210,7 @@ impl Cluster {
             env: EnvironmentClient::new(sim_ch.clone()).max_decoding_message_size(MAX_MSG),
             eval: EvaluatorClient::new(sim_ch),
             services,
+            perception,
             stops,
         })
     }

@@ -2,3 +2,4 @@
 //! start. The binary (`src/main.rs`) parses arguments and prints.
 
 pub mod cluster;
+pub mod sweep;

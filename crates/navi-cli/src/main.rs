@@ -48,12 +48,23 @@ enum Command {
         localnav: Option<String>,
         #[arg(long)]
         place: Option<String>,
+        /// Perception gRPC URL (optional).
+        #[arg(long, requires = "environment")]
+        perception: Option<String>,
         /// At most this many episodes, in file order.
         #[arg(long, default_value_t = 1000)]
         limit: usize,
         #[command(flatten)]
         agent: AgentArgs,
     },
+    /// Runs a sweep: episodes x backbones x hop budgets as durable jobs in a store
+    /// (default: SQLite under .navi/), here and in any `navi worker`; prints the
+    /// per-backbone x configuration table and writes the report.
+    Sweep(navi_cli::sweep::SweepArgs),
+    /// Joins a sweep as a worker (its own process) until the sweep is finished.
+    Worker(navi_cli::sweep::WorkerArgs),
+    /// Writes a sweep's report (JSON, Markdown, self-contained HTML) from the store.
+    Report(navi_cli::sweep::ReportArgs),
     /// Benchmarks that print figures.
     Bench {
         #[command(subcommand)]
@@ -84,6 +95,18 @@ enum Bench {
         #[arg(long)]
         json: bool,
     },
+    /// Latency of Detect for six 224x224 views on one core (one worker, one ONNX
+    /// intra-op thread) with the shipped navi-seg model: end to end over gRPC, the
+    /// backend call, and the model alone (`p50_ms`, `p95_ms`, `p99_ms`).
+    Perception {
+        #[arg(long, default_value_t = 200)]
+        iters: usize,
+        /// navi-seg model directory (default: assets/navi-seg).
+        #[arg(long)]
+        model_dir: Option<std::path::PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -106,6 +129,20 @@ enum Eval {
         pairs: usize,
         #[arg(long, default_value_t = 2026)]
         seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// navi-seg on rendered val_unseen views: mIoU (key `miou`) over floor, wall, door
+    /// and the object classes present, per-class IoU (ceiling and void reported, not
+    /// averaged), pixel accuracy and room-type accuracy.
+    Perception {
+        #[arg(long, default_value_t = 330)]
+        images: usize,
+        #[arg(long, default_value_t = 2026)]
+        seed: u64,
+        /// navi-seg model directory (default: assets/navi-seg).
+        #[arg(long)]
+        model_dir: Option<std::path::PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -367,11 +404,20 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?)
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let _telemetry = telemetry()?;
     match cli.command {
         Command::Services { json } => print_services(json),
+        Command::Sweep(args) => runtime()?.block_on(navi_cli::sweep::sweep(args)),
+        Command::Worker(args) => runtime()?.block_on(navi_cli::sweep::worker(args)),
+        Command::Report(args) => runtime()?.block_on(navi_cli::sweep::report(args)),
         Command::Bench {
             what: Bench::Localnav { steps, json },
         } => {
@@ -405,6 +451,35 @@ fn main() -> anyhow::Result<()> {
             let report = navi_place::evaluate(pairs, seed).context("place evaluation")?;
             print_report(&report, json)
         }
+        Command::Bench {
+            what:
+                Bench::Perception {
+                    iters,
+                    model_dir,
+                    json,
+                },
+        } => {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()?;
+            let report = rt
+                .block_on(navi_perception::bench(model_dir.as_deref(), iters))
+                .context("perception bench")?;
+            print_report(&report, json)
+        }
+        Command::Eval {
+            what:
+                Eval::Perception {
+                    images,
+                    seed,
+                    model_dir,
+                    json,
+                },
+        } => {
+            let report = navi_perception::evaluate(model_dir.as_deref(), images, seed)
+                .context("perception evaluation")?;
+            print_report(&report, json)
+        }
         Command::Eval {
             what: Eval::Decompose { episodes, json },
         } => {
@@ -429,6 +504,7 @@ fn main() -> anyhow::Result<()> {
             reasoning,
             localnav,
             place,
+            perception,
             limit,
             agent,
         } => tokio::runtime::Builder::new_multi_thread()
@@ -444,6 +520,7 @@ fn main() -> anyhow::Result<()> {
                             reasoning,
                             localnav,
                             place,
+                            perception,
                         })
                     }
                     _ => None,

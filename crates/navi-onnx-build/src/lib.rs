@@ -8,6 +8,8 @@
 
 use prost::Message;
 
+pub mod stand_ins;
+
 pub mod proto {
     //! The subset of the ONNX protobuf schema this crate writes.
 
@@ -67,13 +69,15 @@ pub mod proto {
         pub f: f32,
         #[prost(int64, tag = "3")]
         pub i: i64,
+        #[prost(bytes = "vec", tag = "4")]
+        pub s: Vec<u8>,
         #[prost(message, optional, tag = "5")]
         pub t: Option<TensorProto>,
         #[prost(float, repeated, tag = "7")]
         pub floats: Vec<f32>,
         #[prost(int64, repeated, tag = "8")]
         pub ints: Vec<i64>,
-        /// AttributeType: FLOAT 1, INT 2, TENSOR 4, FLOATS 6, INTS 7.
+        /// AttributeType: FLOAT 1, INT 2, STRING 3, TENSOR 4, FLOATS 6, INTS 7.
         #[prost(int32, tag = "20")]
         pub r#type: i32,
     }
@@ -169,6 +173,8 @@ pub enum Attr {
     Float(f32),
     Ints(Vec<i64>),
     Floats(Vec<f32>),
+    /// A string attribute (e.g. Resize's `mode`).
+    Str(String),
 }
 
 /// Builds one graph, then the model bytes.
@@ -282,6 +288,10 @@ impl GraphBuilder {
                         Attr::Ints(v) => {
                             p.ints = v.clone();
                             p.r#type = 7;
+                        }
+                        Attr::Str(v) => {
+                            p.s = v.as_bytes().to_vec();
+                            p.r#type = 3;
                         }
                     }
                     p

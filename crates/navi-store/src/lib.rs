@@ -4,6 +4,12 @@
 //! Postgres holds the durable truth (sweeps, episodes, anchor graphs, decisions,
 //! calls, metrics). Nothing here may hold pose or other privileged simulator data on
 //! the agent's behalf: evaluator results are stored as what they are, metrics.
+//!
+//! [`Store`] is the orchestrator's view of it: sweeps and their durable job queue
+//! (leases with heartbeat, retries, exactly one result per job), the rows of every
+//! committed cycle (one transaction each), and the aggregates reports read. Two
+//! implementations pass one conformance suite: [`PgStore`] (production) and
+//! [`SqliteStore`] (the embedded default); [`open`] picks one by URL.
 
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
 use sqlx::{ConnectOptions, PgPool};
@@ -18,7 +24,38 @@ pub enum StoreError {
     Database(#[from] sqlx::Error),
     #[error("migration: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
+    /// Input out of bounds or malformed; nothing was written.
+    #[error("invalid: {0}")]
+    Invalid(String),
+    #[error("not found: {0}")]
+    NotFound(String),
+    /// The lease is no longer this worker's (expired and reclaimed, or released).
+    #[error("lease lost on job {0}")]
+    LeaseLost(JobId),
+    /// The write contradicts what is stored (a cycle committed twice).
+    #[error("conflict: {0}")]
+    Conflict(String),
+    /// A stored value could not be read back.
+    #[error("corrupt row: {0}")]
+    Corrupt(String),
 }
+
+impl StoreError {
+    pub fn is_lease_lost(&self) -> bool {
+        matches!(self, StoreError::LeaseLost(_))
+    }
+}
+
+mod model;
+mod postgres;
+mod sqlite;
+mod store;
+mod validate;
+
+pub use model::*;
+pub use postgres::PgStore;
+pub use sqlite::SqliteStore;
+pub use store::{Store, open};
 
 /// The migrations embedded from `migrations/`.
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../../migrations");
@@ -73,6 +110,15 @@ impl TestDatabase {
             name,
             admin_url: admin_url.to_string(),
         })
+    }
+
+    /// The URL of this database (the admin URL with the database name replaced).
+    pub fn url(&self) -> String {
+        let base = self.admin_url.split('?').next().unwrap_or(&self.admin_url);
+        match base.rfind('/') {
+            Some(i) if i > "postgres://".len() => format!("{}/{}", &base[..i], self.name),
+            _ => format!("{base}/{}", self.name),
+        }
     }
 
     pub async fn drop_database(self) -> Result<(), StoreError> {

@@ -74,3 +74,28 @@ pub fn encode_png(img: &RgbImage) -> Result<EncodedImage, VisionError> {
         data: out.to_vec(),
     })
 }
+
+/// `img` resized to `width` x `height` with bilinear interpolation (OpenCV
+/// `INTER_LINEAR`, half-pixel centres), or a copy when the size already matches.
+pub fn resize_rgb(img: &RgbImage, width: u32, height: u32) -> Result<RgbImage, VisionError> {
+    if (img.width, img.height) == (width, height) {
+        return Ok(img.clone());
+    }
+    let flat = Mat::from_slice(&img.data)?;
+    let rgb = flat.reshape(3, img.height as i32)?;
+    let mut out = Mat::default();
+    imgproc::resize(
+        &rgb,
+        &mut out,
+        opencv::core::Size::new(width as i32, height as i32),
+        0.0,
+        0.0,
+        imgproc::INTER_LINEAR,
+    )?;
+    let out = if out.is_continuous() {
+        out
+    } else {
+        out.try_clone()?
+    };
+    Ok(RgbImage::new(width, height, out.data_bytes()?.to_vec())?)
+}

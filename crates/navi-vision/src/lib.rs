@@ -1,13 +1,19 @@
 //! ONNX Runtime and OpenCV for Navi: loading the runtime library the project ships
-//! (never downloaded), and decoding and validating camera images.
+//! (never downloaded), decoding and validating camera images, and runners for
+//! user-supplied GroundingDINO ([`grounding_dino`]) and SAM / MobileSAM ([`sam`])
+//! exports. Model files and vocabularies are always given by the caller; nothing is
+//! fetched at run time.
 //!
 //! Everything here is blocking CPU work: async callers must run it on a blocking pool
 //! (`spawn_blocking` or a bounded worker pool), never on the async runtime.
 
+pub mod grounding_dino;
 pub mod image;
 pub mod onnx;
+pub mod sam;
+pub mod wordpiece;
 
-pub use image::{decode, encode_jpeg, encode_png};
+pub use image::{decode, encode_jpeg, encode_png, resize_rgb};
 pub use onnx::{OnnxError, ort_environment};
 
 #[derive(Debug, thiserror::Error)]

@@ -4,6 +4,11 @@
 
 use crate::body::{Body, BodyError};
 use crate::graph::{AnchorGraph, Edge};
+use crate::record::{
+    AnchorRecord, CallRecord, CycleExtras, CycleRecord, CycleSink, DecisionRecord, EdgeRecord,
+    NoSink, SubGoalRecord, TimingRecord,
+};
+use std::time::Instant;
 use navi_domain::{Action, AnchorId};
 use navi_proto::v1;
 use navi_proto::v1::local_nav_client::LocalNavClient;
@@ -37,7 +42,8 @@ pub struct Services {
 }
 
 /// Loop parameters.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct AgentConfig {
     pub backbone: String,
     /// Exploration budget in outward hops per sub-goal; 0 disables recovery.
@@ -49,6 +55,9 @@ pub struct AgentConfig {
     pub target_row_fraction: f32,
     /// Upper bound on select-move-verify cycles.
     pub max_cycles: u32,
+    /// Refine each pick over views at -30/0/+30 degrees (the refinement call, which
+    /// also gives the target point); off, the point is straight ahead.
+    pub refine: bool,
 }
 
 impl Default for AgentConfig {
@@ -59,13 +68,14 @@ impl Default for AgentConfig {
             segment_max_steps: 40,
             target_row_fraction: 0.62,
             max_cycles: 40,
+            refine: true,
         }
     }
 }
 
 /// What happened in one episode, as the agent knows it (no metrics: those are the
 /// evaluator's).
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeOutcome {
     pub stop_called: bool,
     pub sub_goals: usize,
@@ -79,6 +89,9 @@ pub struct EpisodeOutcome {
     pub vlm_cache_hits: u32,
     pub cost_usd: f64,
     pub decisions: Vec<String>,
+    /// How many times this episode was resumed from its committed cycles.
+    #[serde(default)]
+    pub resumed: u32,
 }
 
 impl EpisodeOutcome {
@@ -146,13 +159,21 @@ async fn execute_local(
     services: &mut Services,
     body: &mut dyn Body,
     cfg: &AgentConfig,
+    point: Option<v1::Point2>,
 ) -> Result<(bool, Vec<Action>, Vec<v1::Image>, String), AgentError> {
     let frame = body.frame().clone();
     let spec = body.spec();
-    let point = v1::Point2 {
-        x_px: frame.width as f32 / 2.0,
-        y_px: frame.height as f32 * cfg.target_row_fraction,
-    };
+    let point = point
+        .filter(|p| {
+            p.x_px >= 0.0
+                && p.y_px >= 0.0
+                && p.x_px < frame.width as f32
+                && p.y_px < frame.height as f32
+        })
+        .unwrap_or(v1::Point2 {
+            x_px: frame.width as f32 / 2.0,
+            y_px: frame.height as f32 * cfg.target_row_fraction,
+        });
     let (tx, rx) = tokio::sync::mpsc::channel::<v1::SegmentRequest>(4);
     let start = v1::SegmentStart {
         target_view: Some(frame.clone()),
@@ -293,71 +314,468 @@ fn place_in_graph(
     }
 }
 
+/// A body that remembers the actions executed since the last [`Recording::take`].
+struct Recording<'a> {
+    inner: &'a mut dyn Body,
+    actions: Vec<Action>,
+}
+
+impl Recording<'_> {
+    fn take(&mut self) -> Vec<Action> {
+        std::mem::take(&mut self.actions)
+    }
+}
+
+#[tonic::async_trait]
+impl Body for Recording<'_> {
+    fn spec(&self) -> navi_domain::BodySpec {
+        self.inner.spec()
+    }
+    fn instruction(&self) -> &str {
+        self.inner.instruction()
+    }
+    fn frame(&self) -> &v1::Image {
+        self.inner.frame()
+    }
+    fn actions_remaining(&self) -> u32 {
+        self.inner.actions_remaining()
+    }
+    fn episode_over(&self) -> bool {
+        self.inner.episode_over()
+    }
+    async fn act(&mut self, action: Action) -> Result<&v1::Image, BodyError> {
+        self.actions.push(action);
+        self.inner.act(action).await
+    }
+}
+
+/// The loop's state between cycles, small: anchors and edges are in the records of
+/// the cycles that created them.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct Snapshot {
+    /// Sub-goals as protobuf bytes, base64 (decomposition is not redone on resume).
+    sub_goals: Vec<String>,
+    g: usize,
+    hops_used: u32,
+    here: String,
+    history: Vec<String>,
+    /// (anchor, sub-goal index, rejected views).
+    rejected: Vec<(String, u32, Vec<u32>)>,
+    outcome: EpisodeOutcome,
+}
+
+fn b64(bytes: &[u8]) -> String {
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.encode(bytes)
+}
+
+fn unb64(s: &str) -> Result<Vec<u8>, AgentError> {
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD
+        .decode(s)
+        .map_err(|e| AgentError::Protocol(format!("resume snapshot: {e}")))
+}
+
+/// Collects what one cycle produced, for the sink.
+#[derive(Default)]
+struct CycleLog {
+    anchors: Vec<AnchorRecord>,
+    edges: Vec<EdgeRecord>,
+    decisions: Vec<DecisionRecord>,
+    calls: Vec<CallRecord>,
+    extras: CycleExtras,
+}
+
+impl CycleLog {
+    fn time(&mut self, phase: &str, since: Instant, steps: usize) {
+        self.extras.timings.push(TimingRecord {
+            phase: phase.into(),
+            wall_ms: since.elapsed().as_millis().min(u128::from(u32::MAX)) as u32,
+            steps: steps as u32,
+        });
+    }
+    fn call(&mut self, out: &mut EpisodeOutcome, name: &str, c: &Option<v1::CallInfo>) {
+        out.call(c);
+        if let Some(c) = c {
+            self.calls.push(CallRecord {
+                call: name.into(),
+                backbone: c.backbone.clone(),
+                model: c.model.clone(),
+                prompt_version: c.prompt_version.clone(),
+                latency_ms: c.latency_ms,
+                input_tokens: c.input_tokens,
+                output_tokens: c.output_tokens,
+                cost_usd: c.cost_usd,
+                cache_hit: c.cache_hit,
+            });
+        }
+    }
+    fn decide(&mut self, kind: &str, outcome: impl Into<String>, rationale: impl Into<String>) {
+        self.decisions.push(DecisionRecord {
+            kind: kind.into(),
+            outcome: outcome.into(),
+            rationale: rationale.into(),
+        });
+    }
+}
+
+/// The episode's graph and the log of the cycle in progress, together, so that every
+/// anchor and edge added is also recorded.
+struct Memory {
+    graph: AnchorGraph,
+    log: CycleLog,
+}
+
+impl Memory {
+    /// Places a visit: the anchor it is (SAME), else a new anchor (recorded).
+    fn place(
+        &mut self,
+        assoc: &v1::AssociateResponse,
+        visit: v1::VisitDescriptor,
+        scan: &v1::Scan,
+    ) -> (AnchorId, v1::AssociationKind) {
+        let before = self.graph.anchors.len();
+        let (id, kind) = place_in_graph(&mut self.graph, assoc, visit);
+        if self.graph.anchors.len() > before {
+            let descriptor = self
+                .graph
+                .anchor(&id)
+                .map(|a| prost::Message::encode_to_vec(&a.canonical))
+                .unwrap_or_default();
+            self.log.anchors.push(AnchorRecord {
+                anchor_id: id.0.clone(),
+                views_jpeg: scan
+                    .views
+                    .iter()
+                    .filter_map(|v| v.image.as_ref().and_then(crate::jpeg::jpeg_of))
+                    .collect(),
+                description: String::new(),
+                descriptor,
+            });
+        } else {
+            self.log.extras.visits.push(crate::record::VisitRecord {
+                anchor_id: id.0.clone(),
+                association: format!("{kind:?}").to_lowercase(),
+                views_jpeg: scan
+                    .views
+                    .iter()
+                    .filter_map(|v| v.image.as_ref().and_then(crate::jpeg::jpeg_of))
+                    .collect(),
+            });
+        }
+        (id, kind)
+    }
+
+    fn edge(&mut self, from: &AnchorId, to: &AnchorId, actions: Vec<Action>, keyframes: Vec<v1::Image>) {
+        self.log.edges.push(EdgeRecord {
+            from_anchor: from.0.clone(),
+            to_anchor: to.0.clone(),
+            actions: actions.clone(),
+            keyframes_jpeg: keyframes.iter().filter_map(crate::jpeg::jpeg_of).collect(),
+        });
+        self.graph.edges.push(Edge {
+            from: from.clone(),
+            to: to.clone(),
+            actions,
+            keyframes,
+        });
+    }
+}
+
+/// Ends a cycle: hands its record to the sink (which commits it) and starts a new log.
+#[allow(clippy::too_many_arguments)]
+async fn commit_cycle(
+    sink: &mut dyn CycleSink,
+    body: &mut Recording<'_>,
+    mem: &mut Memory,
+    cycle: u32,
+    sub_goals: &[v1::SubGoal],
+    g: usize,
+    hops_used: u32,
+    here: &AnchorId,
+    history: &[String],
+    out: &EpisodeOutcome,
+) -> Result<(), AgentError> {
+    let log = std::mem::take(&mut mem.log);
+    let mut rejected = Vec::new();
+    for a in &mem.graph.anchors {
+        for (sg, views) in &a.rejected {
+            let mut v: Vec<u32> = views.iter().copied().collect();
+            v.sort_unstable();
+            rejected.push((a.id.0.clone(), *sg, v));
+        }
+    }
+    rejected.sort();
+    let snapshot = Snapshot {
+        sub_goals: sub_goals
+            .iter()
+            .map(|s| b64(&prost::Message::encode_to_vec(s)))
+            .collect(),
+        g,
+        hops_used,
+        here: here.0.clone(),
+        history: history.to_vec(),
+        rejected,
+        outcome: out.clone(),
+    };
+    let record = CycleRecord {
+        cycle,
+        sub_goal_index: g as u32,
+        actions: body.take(),
+        anchors: log.anchors,
+        edges: log.edges,
+        decisions: log.decisions,
+        calls: log.calls,
+        snapshot: serde_json::to_value(&snapshot)
+            .map_err(|e| AgentError::Protocol(format!("snapshot: {e}")))?,
+    };
+    sink.commit_with(&record, &log.extras)
+        .await
+        .map_err(|e| AgentError::Protocol(format!("store: {e}")))
+}
+
+/// Turns to `view`, takes frames at -`side`, 0 and +`side` turn steps around it, asks
+/// the backbone to refine, and faces the refined pick. Returns the target point.
+#[allow(clippy::too_many_arguments)]
+async fn refine_target(
+    body: &mut dyn Body,
+    services: &mut Services,
+    cfg: &AgentConfig,
+    heading: &mut Heading,
+    sub_goal: &v1::SubGoal,
+    view: u32,
+    log: &mut CycleLog,
+    out: &mut EpisodeOutcome,
+) -> Result<Option<v1::Point2>, AgentError> {
+    let spec = body.spec();
+    let side = (30.0 / spec.turn_step_deg).round().max(1.0) as i32;
+    let centre = view as i32 * heading.steps_per_view;
+    let mut views = Vec::with_capacity(3);
+    for offset in [-side, 0, side] {
+        turn(body, heading, centre + offset).await?;
+        if body.episode_over() {
+            return Ok(None);
+        }
+        views.push(v1::View {
+            image: Some(body.frame().clone()),
+            yaw_in_scan_deg: f64::from(offset) * spec.turn_step_deg,
+        });
+    }
+    let r = services
+        .reasoning
+        .refine_view(v1::RefineViewRequest {
+            backbone: cfg.backbone.clone(),
+            sub_goal: Some(sub_goal.clone()),
+            views,
+        })
+        .await
+        .map_err(rpc("reasoning"))?
+        .into_inner();
+    log.call(out, "refine", &r.call);
+    let best = r.best_index.min(2) as i32;
+    turn(body, heading, centre + [-side, 0, side][best as usize]).await?;
+    log.decide("refine", format!("offset {}", [-side, 0, side][best as usize]), r.reason);
+    Ok(r.target_point)
+}
+
 /// Runs the loop until the terminal sub-goal commits (STOP) or the body's action
-/// budget is spent.
+/// budget is spent, without a store.
 pub async fn run_episode(
     body: &mut dyn Body,
     services: &mut Services,
     cfg: &AgentConfig,
 ) -> Result<EpisodeOutcome, AgentError> {
-    let mut out = EpisodeOutcome::default();
+    run_episode_with(body, services, cfg, &mut NoSink, &[]).await
+}
+
+/// Rebuilds the loop state from committed cycles, replaying their actions on the body
+/// (which must be freshly reset on the same episode).
+async fn restore(
+    body: &mut Recording<'_>,
+    records: &[CycleRecord],
+) -> Result<(Memory, Snapshot), AgentError> {
+    let mut graph = AnchorGraph::default();
+    for r in records {
+        for a in &r.anchors {
+            let canonical = <v1::VisitDescriptor as prost::Message>::decode(a.descriptor.as_slice())
+                .map_err(|e| AgentError::Protocol(format!("resume: anchor {}: {e}", a.anchor_id)))?;
+            graph.insert_anchor(AnchorId(a.anchor_id.clone()), canonical);
+        }
+        for e in &r.edges {
+            graph.edges.push(Edge {
+                from: AnchorId(e.from_anchor.clone()),
+                to: AnchorId(e.to_anchor.clone()),
+                actions: e.actions.clone(),
+                keyframes: e
+                    .keyframes_jpeg
+                    .iter()
+                    .map(|j| crate::jpeg::image_of_jpeg(j))
+                    .collect(),
+            });
+        }
+        for a in &r.actions {
+            if body.episode_over() {
+                break;
+            }
+            body.inner.act(*a).await?;
+        }
+    }
+    let last = records
+        .last()
+        .ok_or_else(|| AgentError::Protocol("resume: no committed cycle".into()))?;
+    let snap: Snapshot = serde_json::from_value(last.snapshot.clone())
+        .map_err(|e| AgentError::Protocol(format!("resume snapshot: {e}")))?;
+    for (a, sg, views) in &snap.rejected {
+        for v in views {
+            graph.reject(&AnchorId(a.clone()), *sg, *v);
+        }
+    }
+    Ok((
+        Memory {
+            graph,
+            log: CycleLog::default(),
+        },
+        snap,
+    ))
+}
+
+/// The loop, handing every cycle to `sink`; with `resume` (the committed cycles of an
+/// interrupted run of this episode, in order) it replays their actions on the freshly
+/// reset body, restores the graph and state, rescans and goes on.
+pub async fn run_episode_with(
+    body: &mut dyn Body,
+    services: &mut Services,
+    cfg: &AgentConfig,
+    sink: &mut dyn CycleSink,
+    resume: &[CycleRecord],
+) -> Result<EpisodeOutcome, AgentError> {
+    let mut body = Recording {
+        inner: body,
+        actions: Vec::new(),
+    };
+    let body = &mut body;
     let spec = body.spec();
     let steps_per_view = (60.0 / spec.turn_step_deg).round().max(1.0) as i32;
     let mut heading = Heading {
         steps_per_view,
         facing: 0,
     };
-    let dec = services
-        .reasoning
-        .decompose(v1::DecomposeRequest {
-            backbone: cfg.backbone.clone(),
-            instruction: body.instruction().to_string(),
-        })
-        .await
-        .map_err(rpc("reasoning"))?
-        .into_inner();
-    out.call(&dec.call);
-    let sub_goals = dec.sub_goals;
-    out.sub_goals = sub_goals.len();
-    if sub_goals.is_empty() {
-        return Err(AgentError::Protocol(
-            "decomposition gave no sub-goals".into(),
-        ));
+    let (mut mem, mut out, sub_goals, mut g, mut hops_used, mut here, mut history, mut cycle);
+    let mut current_scan;
+    if resume.is_empty() {
+        mem = Memory {
+            graph: AnchorGraph::default(),
+            log: CycleLog::default(),
+        };
+        out = EpisodeOutcome::default();
+        let dec = services
+            .reasoning
+            .decompose(v1::DecomposeRequest {
+                backbone: cfg.backbone.clone(),
+                instruction: body.instruction().to_string(),
+            })
+            .await
+            .map_err(rpc("reasoning"))?
+            .into_inner();
+        mem.log.call(&mut out, "decompose", &dec.call);
+        sub_goals = dec.sub_goals;
+        mem.log.extras.sub_goals = sub_goals
+            .iter()
+            .map(|g| SubGoalRecord {
+                index: g.index,
+                text: g.text.clone(),
+                completion: v1::CompletionType::try_from(g.completion)
+                    .map(|c| c.as_str_name().trim_start_matches("COMPLETION_TYPE_").to_lowercase())
+                    .unwrap_or_default(),
+                terminal: g.terminal,
+            })
+            .collect();
+        out.sub_goals = sub_goals.len();
+        if sub_goals.is_empty() {
+            return Err(AgentError::Protocol(
+                "decomposition gave no sub-goals".into(),
+            ));
+        }
+        let t = Instant::now();
+        current_scan = scan(body, &mut heading).await?;
+        let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+        (here, _) = mem.place(&assoc, v, &current_scan);
+        mem.log.time("anchor", t, 0);
+        g = 0usize;
+        hops_used = 0u32;
+        history = Vec::new();
+        cycle = 0u32;
+        mem.log.decide("start", format!("{} sub-goals", sub_goals.len()), "decomposed");
+        commit_cycle(sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out)
+            .await?;
+    } else {
+        let snap;
+        (mem, snap) = restore(body, resume).await?;
+        sub_goals = snap
+            .sub_goals
+            .iter()
+            .map(|s| {
+                <v1::SubGoal as prost::Message>::decode(unb64(s)?.as_slice())
+                    .map_err(|e| AgentError::Protocol(format!("resume sub-goal: {e}")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        out = snap.outcome;
+        g = snap.g;
+        hops_used = snap.hops_used;
+        here = AnchorId(snap.here);
+        history = snap.history;
+        cycle = resume.last().map(|r| r.cycle).unwrap_or(0);
+        out.resumed += 1;
+        // The replay leaves the body where the last committed cycle left it, but the
+        // heading bookkeeping restarts: a fresh scan re-anchors both.
+        body.take();
+        current_scan = scan(body, &mut heading).await?;
     }
-    let mut graph = AnchorGraph::default();
-    let mut current_scan = scan(body, &mut heading).await?;
-    let (assoc, v) = visit(services, &mut graph, &current_scan).await?;
-    let (mut here, _) = place_in_graph(&mut graph, &assoc, v);
-    let mut g = 0usize;
-    let mut hops_used = 0u32;
-    let mut history: Vec<String> = Vec::new();
     while g < sub_goals.len() && !body.episode_over() && out.cycles < cfg.max_cycles {
         out.cycles += 1;
+        cycle += 1;
         let sub_goal = &sub_goals[g];
         // SelectTarget over this stop's scan, excluding directions rejected here.
-        let excluded = graph.rejected(&here, sub_goal.index);
+        let t = Instant::now();
+        let excluded = mem.graph.rejected(&here, sub_goal.index);
         let ranked = services
             .reasoning
             .rank_views(v1::RankViewsRequest {
                 backbone: cfg.backbone.clone(),
                 sub_goal: Some(sub_goal.clone()),
                 scan: Some(current_scan.clone()),
-                memory_summary: graph.summary(),
+                memory_summary: mem.graph.summary(),
                 excluded_views: excluded.clone(),
             })
             .await
             .map_err(rpc("reasoning"))?
             .into_inner();
-        out.call(&ranked.call);
-        let view = ranked
+        mem.log.call(&mut out, "rank_views", &ranked.call);
+        let pick = ranked
             .ranked
             .iter()
-            .map(|r| r.view_index)
-            .find(|v| *v < 6 && !excluded.contains(v))
-            .unwrap_or(0);
-        turn(body, &mut heading, view as i32 * steps_per_view).await?;
+            .find(|r| r.view_index < 6 && !excluded.contains(&r.view_index));
+        let view = pick.map(|r| r.view_index).unwrap_or(0);
+        mem.log.decide(
+            "select",
+            format!("view {view}"),
+            pick.map(|r| r.reason.clone()).unwrap_or_default(),
+        );
+        let point = if cfg.refine {
+            refine_target(body, services, cfg, &mut heading, sub_goal, view, &mut mem.log, &mut out)
+                .await?
+        } else {
+            turn(body, &mut heading, view as i32 * steps_per_view).await?;
+            None
+        };
+        mem.log.time("select", t, 0);
+        if body.episode_over() {
+            break;
+        }
         // ExecuteLocal
-        let (arrived, actions, keyframes, how) = execute_local(services, body, cfg).await?;
+        let t = Instant::now();
+        let (arrived, actions, keyframes, how) = execute_local(services, body, cfg, point).await?;
+        mem.log.time("execute", t, actions.len());
         if arrived {
             out.arrivals += 1;
         } else {
@@ -369,37 +787,34 @@ pub async fn run_episode(
         if !arrived {
             // UpdateFailure: this direction is rejected here for this sub-goal. If the
             // body moved, it is at a new stop and scans again; nothing is verified.
-            graph.reject(&here, sub_goal.index, view);
-            out.decisions.push(format!(
-                "sub-goal {} view {view} {how}: rejected",
-                sub_goal.index
-            ));
+            mem.graph.reject(&here, sub_goal.index, view);
+            let line = format!("sub-goal {} view {view} {how}: rejected", sub_goal.index);
+            mem.log.decide("move", "rejected", line.clone());
+            out.decisions.push(line);
             if !actions.is_empty() {
+                let t = Instant::now();
                 current_scan = scan(body, &mut heading).await?;
-                let (assoc, v) = visit(services, &mut graph, &current_scan).await?;
-                let (to, _) = place_in_graph(&mut graph, &assoc, v);
-                graph.edges.push(Edge {
-                    from: here.clone(),
-                    to: to.clone(),
-                    actions,
-                    keyframes,
-                });
+                let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+                let (to, _) = mem.place(&assoc, v, &current_scan);
+                mem.edge(&here, &to, actions, keyframes);
                 here = to;
+                mem.log.time("anchor", t, 0);
             }
+            commit_cycle(sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out)
+                .await?;
             continue;
         }
         // BuildVisit + Associate on the next stop's scan (reused for the next target).
         let from = here.clone();
+        let t = Instant::now();
         current_scan = scan(body, &mut heading).await?;
-        let (assoc, v) = visit(services, &mut graph, &current_scan).await?;
-        let (to, kind) = place_in_graph(&mut graph, &assoc, v);
-        graph.edges.push(Edge {
-            from: from.clone(),
-            to: to.clone(),
-            actions: actions.clone(),
-            keyframes,
-        });
+        let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+        let (to, kind) = mem.place(&assoc, v, &current_scan);
+        mem.log.decide("associate", format!("{kind:?}"), to.0.clone());
+        mem.edge(&from, &to, actions.clone(), keyframes);
         here = to;
+        mem.log.time("anchor", t, 0);
+        let t = Instant::now();
         // VerifyProgress
         let verdict = services
             .reasoning
@@ -414,7 +829,8 @@ pub async fn run_episode(
             .await
             .map_err(rpc("reasoning"))?
             .into_inner();
-        out.call(&verdict.call);
+        mem.log.call(&mut out, "verify", &verdict.call);
+        mem.log.time("verify", t, 0);
         let v = navi_proto::verdict_from_wire(verdict.verdict)
             .map_err(|e| AgentError::Protocol(e.to_string()))?;
         let line = format!(
@@ -422,11 +838,14 @@ pub async fn run_episode(
             sub_goal.index, kind, verdict.rationale
         );
         tracing::debug!(decision = %line, "cycle");
+        mem.log
+            .decide("verify", format!("{v:?}").to_lowercase(), verdict.rationale.clone());
         out.decisions.push(line.clone());
         history.push(line);
         if history.len() > 8 {
             history.remove(0);
         }
+        let mut stop = false;
         match v {
             navi_domain::Verdict::Commit => {
                 out.committed += 1;
@@ -434,21 +853,26 @@ pub async fn run_episode(
                 if sub_goal.terminal {
                     body.act(Action::Stop).await?;
                     out.stop_called = true;
-                    break;
+                    mem.log.decide("stop", "stop", "the terminal sub-goal committed");
+                    stop = true;
+                } else {
+                    g += 1;
                 }
-                g += 1;
             }
             navi_domain::Verdict::Intermediate => {}
             navi_domain::Verdict::Wrong | navi_domain::Verdict::Uncertain => {
-                graph.reject(&from, sub_goal.index, view);
+                mem.graph.reject(&from, sub_goal.index, view);
                 if hops_used < cfg.hops {
                     // Explore onward from here within the budget.
                     hops_used += 1;
+                    mem.log.decide("explore", format!("hop {hops_used}"), "within the budget");
                 } else if cfg.hops > 0 {
                     // Backtrack: undo the segment open-loop (turn around, replay the
                     // actions mirrored), then accept the return only on SAME with the
                     // parent anchor.
                     out.backtracks += 1;
+                    let t = Instant::now();
+                    let before = body.actions.len();
                     let behind = heading.facing + heading.full() / 2;
                     turn(body, &mut heading, behind).await?;
                     for a in actions.iter().rev() {
@@ -457,27 +881,37 @@ pub async fn run_episode(
                         }
                         body.act(inverse(*a)).await?;
                     }
-                    if body.episode_over() {
-                        break;
-                    }
-                    current_scan = scan(body, &mut heading).await?;
-                    let (assoc, v) = visit(services, &mut graph, &current_scan).await?;
-                    let back_same = matches!(
-                        &assoc.decision,
-                        Some(v1::associate_response::Decision::Same(s)) if s.anchor_id == from.0
-                    );
-                    if back_same {
-                        here = from;
-                    } else {
-                        let (to, _) = place_in_graph(&mut graph, &assoc, v);
-                        here = to;
+                    if !body.episode_over() {
+                        current_scan = scan(body, &mut heading).await?;
+                        let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+                        let back_same = matches!(
+                            &assoc.decision,
+                            Some(v1::associate_response::Decision::Same(s)) if s.anchor_id == from.0
+                        );
+                        if back_same {
+                            here = from.clone();
+                        } else {
+                            let (to, _) = mem.place(&assoc, v, &current_scan);
+                            here = to;
+                        }
+                        mem.log.decide(
+                            "backtrack",
+                            if back_same { "same" } else { "elsewhere" },
+                            format!("returning to {}", from.0),
+                        );
                     }
                     hops_used = 0;
+                    mem.log.time("backtrack", t, body.actions.len() - before);
                 }
             }
         }
+        commit_cycle(sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out)
+            .await?;
+        if stop {
+            break;
+        }
     }
-    out.anchors = graph.anchors.len();
+    out.anchors = mem.graph.anchors.len();
     Ok(out)
 }
 

@@ -37,6 +37,15 @@ impl AnchorGraph {
         id
     }
 
+    /// Puts back an anchor under the id it had (resuming an episode).
+    pub fn insert_anchor(&mut self, id: AnchorId, canonical: v1::VisitDescriptor) {
+        self.anchors.push(Anchor {
+            id,
+            canonical,
+            rejected: HashMap::new(),
+        });
+    }
+
     pub fn anchor_mut(&mut self, id: &AnchorId) -> Option<&mut Anchor> {
         self.anchors.iter_mut().find(|a| &a.id == id)
     }

@@ -10,7 +10,11 @@
 pub mod agent;
 pub mod body;
 pub mod graph;
+pub mod jpeg;
+pub mod record;
+pub mod report;
 pub mod runner;
+pub mod sweep;
 
-pub use agent::{AgentConfig, AgentError, EpisodeOutcome, Services, run_episode};
+pub use agent::{AgentConfig, AgentError, EpisodeOutcome, Services, run_episode, run_episode_with};
 pub use body::{Body, EnvironmentBody};

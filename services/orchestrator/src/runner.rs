@@ -130,6 +130,121 @@ pub async fn run_one(
     result
 }
 
+/// A scored episode and what the evaluator saw of it. The trajectory is evaluator
+/// output for the store's evaluation-side table; nothing on the agent side reads it.
+#[derive(Debug, Clone)]
+pub struct RecordedEpisode {
+    pub result: EpisodeResult,
+    /// `{"poses": [[x_m, y_m, z_m, yaw_deg], ...], "reference_path": [...]}`.
+    pub trajectory: Option<serde_json::Value>,
+}
+
+/// Whether the loop resumes from committed cycles (`run_episode_with` replays their
+/// actions on the freshly reset body). When false, a worker discards the cycles of
+/// an interrupted attempt and starts the episode over.
+pub const LOOP_RESUMES: bool = true;
+
+/// Like [`run_one`], but every cycle goes to `sink`, an interrupted run is resumed
+/// from `resume` (the committed cycles of this episode, in order; empty for a fresh
+/// start), and the evaluator's trajectory is fetched with the metrics.
+#[allow(clippy::too_many_arguments)]
+pub async fn run_one_recorded(
+    env: EnvironmentClient<Channel>,
+    mut eval: EvaluatorClient<Channel>,
+    mut services: Services,
+    split: &str,
+    episode_id: &str,
+    cfg: &AgentConfig,
+    sink: &mut dyn crate::record::CycleSink,
+    resume: &[crate::record::CycleRecord],
+) -> RecordedEpisode {
+    let started = Instant::now();
+    let mut result = EpisodeResult {
+        episode_id: episode_id.to_string(),
+        success: false,
+        oracle_success: false,
+        ne_m: f64::NAN,
+        spl: 0.0,
+        ndtw: 0.0,
+        path_length_m: 0.0,
+        actions: 0,
+        wall_time_s: 0.0,
+        outcome: EpisodeOutcome::default(),
+        error: None,
+    };
+    let (mut body, session) = match EnvironmentBody::reset(env.clone(), split, episode_id).await {
+        Ok(b) => b,
+        Err(e) => {
+            result.error = Some(e.to_string());
+            return RecordedEpisode {
+                result,
+                trajectory: None,
+            };
+        }
+    };
+    // The single call site of the loop for stored runs (sweep workers).
+    match crate::agent::run_episode_with(&mut body, &mut services, cfg, sink, resume).await {
+        Ok(o) => result.outcome = o,
+        Err(e) => result.error = Some(e.to_string()),
+    }
+    score(&mut eval, &session, &mut result).await;
+    let trajectory = match eval
+        .trajectory(v1::TrajectoryRequest {
+            session_id: session.clone(),
+        })
+        .await
+    {
+        Ok(t) => Some(trajectory_json(&t.into_inner())),
+        Err(e) => {
+            tracing::warn!(episode_id, error = %e, "no evaluator trajectory");
+            None
+        }
+    };
+    let mut env = env;
+    if let Err(e) = env
+        .close(v1::CloseRequest {
+            session_id: session,
+        })
+        .await
+    {
+        tracing::warn!(error = %e, "closing the session failed");
+    }
+    result.wall_time_s = started.elapsed().as_secs_f64();
+    RecordedEpisode { result, trajectory }
+}
+
+/// Asks the Evaluator for the metrics of an open session.
+async fn score(eval: &mut EvaluatorClient<Channel>, session: &str, result: &mut EpisodeResult) {
+    match eval
+        .episode_metrics(v1::EpisodeMetricsRequest {
+            session_id: session.to_string(),
+        })
+        .await
+    {
+        Ok(m) => {
+            let m = m.into_inner();
+            result.success = m.success;
+            result.oracle_success = m.oracle_success;
+            result.ne_m = m.distance_to_goal_m;
+            result.spl = m.spl;
+            result.ndtw = m.ndtw;
+            result.path_length_m = m.path_length_m;
+            result.actions = m.steps;
+        }
+        Err(e) => result.error = Some(format!("evaluator: {e}")),
+    }
+}
+
+fn trajectory_json(t: &v1::TrajectoryResponse) -> serde_json::Value {
+    let poses = |p: &[v1::WorldPose]| -> Vec<[f64; 4]> {
+        p.iter().map(|p| [p.x_m, p.y_m, p.z_m, p.yaw_deg]).collect()
+    };
+    serde_json::json!({
+        "poses": poses(&t.poses),
+        "reference_path": poses(&t.reference_path),
+    })
+}
+
 /// Runs episodes with at most `concurrency` at once.
 pub async fn run_many(
     env: EnvironmentClient<Channel>,

@@ -153,8 +153,21 @@ impl Reasoner for RulesBackbone {
         _: CallOptions,
     ) -> Result<Reply<Verification>, ReasoningError> {
         let started = Instant::now();
+        let ev = match &input.visit {
+            Some(scan) if self.evidence.is_available() => {
+                self.evidence
+                    .views(&input.sub_goal.visual_query, &scan.views)
+                    .await?
+            }
+            _ => Vec::new(),
+        };
         Ok(Reply {
-            value: rules::verify(&input.sub_goal, input.association, input.semantics.as_ref()),
+            value: rules::verify(
+                &input.sub_goal,
+                input.association,
+                input.semantics.as_ref(),
+                &ev,
+            ),
             call: self.cost(Prompt::VerifyProgress, started),
         })
     }

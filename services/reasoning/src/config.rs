@@ -141,6 +141,10 @@ pub struct ReasoningConfig {
     pub cache_prefix: String,
     pub cache_ttl: Duration,
     pub backbones: Vec<BackboneConfig>,
+    /// The perception service navi-rules asks for evidence (`None`: direction-only).
+    pub perception_url: Option<String>,
+    /// Perception backend to ask; empty is the server's default.
+    pub perception_backend: String,
 }
 
 impl ReasoningConfig {
@@ -153,6 +157,8 @@ impl ReasoningConfig {
             cache_prefix: "navi:reasoning:".into(),
             cache_ttl: Duration::from_secs(30 * 24 * 3600),
             backbones: Vec::new(),
+            perception_url: None,
+            perception_backend: String::new(),
         }
     }
 
@@ -170,6 +176,8 @@ impl ReasoningConfig {
             Duration::from_secs(s.bounded("CACHE_TTL_S", 30 * 24 * 3600, 1, u64::MAX)?);
         let names: String = s.get("BACKBONES", String::new())?;
         let file: Option<String> = s.opt("BACKBONES_FILE")?;
+        let perception_url: Option<String> = s.opt("PERCEPTION_URL")?;
+        let perception_backend: String = s.get("PERCEPTION_BACKEND", String::new())?;
         s.finish()?;
 
         let mut backbones = Vec::new();
@@ -198,6 +206,8 @@ impl ReasoningConfig {
         Ok(ReasoningConfig {
             server,
             redis_url: src.get("NAVI_REDIS_URL").map(str::to_string),
+            perception_url,
+            perception_backend,
             cache_enabled,
             cache_prefix,
             cache_ttl,

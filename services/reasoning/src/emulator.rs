@@ -9,14 +9,14 @@
 
 use crate::model::Signature;
 use crate::prompts::{MARKER, Prompt};
-use crate::rules;
+use crate::rules::{self, Evidence, NoEvidence, ViewEvidence};
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
-use navi_domain::{AssociationKind, SubGoal, Verdict};
+use navi_domain::{AssociationKind, EncodedImage, ImageEncoding, SubGoal, Verdict, View};
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -156,6 +156,8 @@ pub struct Emulator {
     rng: Mutex<StdRng>,
     script: Mutex<VecDeque<Fault>>,
     window: Mutex<Window>,
+    /// Perception for navi-rules' answers (none: direction-only answers).
+    evidence: Arc<dyn Evidence>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -165,7 +167,14 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 impl Emulator {
     pub fn new(cfg: EmulatorConfig) -> Arc<Self> {
+        Self::with_evidence(cfg, Arc::new(NoEvidence))
+    }
+
+    /// An emulator whose navi-rules answers use perception evidence on the images of
+    /// each request.
+    pub fn with_evidence(cfg: EmulatorConfig, evidence: Arc<dyn Evidence>) -> Arc<Self> {
         Arc::new(Emulator {
+            evidence,
             rng: Mutex::new(StdRng::seed_from_u64(cfg.seed)),
             script: Mutex::new(cfg.script.iter().copied().collect()),
             window: Mutex::new(Window {
@@ -435,7 +444,10 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
     let content = match (fault, prompt) {
         (Fault::Malformed, Some(_)) => "{\"answer\": [unterminated".to_string(),
         (_, Some(p)) => match input_of(&user_text) {
-            Some(input) => answer(&s, p, &input).to_string(),
+            Some(input) => {
+                let views = views_of(&first_user);
+                answer(&s, p, &input, &views).await.to_string()
+            }
             None => "{\"error\": \"no <input> block in the user message\"}".to_string(),
         },
         (_, None) => format!(
@@ -480,9 +492,90 @@ fn sub_goal_of(input: &Value) -> Option<SubGoal> {
     serde_json::from_value(input.get("sub_goal")?.clone()).ok()
 }
 
+/// The images of a user message with the yaw and size their labels give
+/// ("view 2 (yaw_in_scan_deg=120, 224x224 px):"); images without such a label or
+/// that are not base64 data URLs are skipped.
+fn views_of(content: &Value) -> Vec<View> {
+    let Value::Array(parts) = content else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let mut label = "";
+    for p in parts {
+        match p.get("type").and_then(Value::as_str) {
+            Some("text") => label = p.get("text").and_then(Value::as_str).unwrap_or(""),
+            Some("image_url") => {
+                let url = p
+                    .get("image_url")
+                    .and_then(|u| u.get("url"))
+                    .and_then(Value::as_str)
+                    .unwrap_or("");
+                if let Some(v) = view_of(label, url) {
+                    out.push(v);
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+fn view_of(label: &str, url: &str) -> Option<View> {
+    use base64::Engine;
+    let (head, data) = url.strip_prefix("data:")?.split_once(";base64,")?;
+    let encoding = match head {
+        "image/png" => ImageEncoding::Png,
+        "image/jpeg" | "image/jpg" => ImageEncoding::Jpeg,
+        _ => return None,
+    };
+    let yaw = label
+        .split("yaw_in_scan_deg=")
+        .nth(1)?
+        .split([',', ')'])
+        .next()?
+        .trim()
+        .parse::<f64>()
+        .ok()?;
+    let size = label.split(", ").nth(1)?.split(' ').next()?;
+    let (w, h) = size.split_once('x')?;
+    let bytes = base64::engine::general_purpose::STANDARD.decode(data).ok()?;
+    Some(View {
+        image: EncodedImage {
+            encoding,
+            width: w.parse().ok()?,
+            height: h.parse().ok()?,
+            data: bytes,
+        },
+        yaw_in_scan_deg: yaw,
+    })
+}
+
+/// Evidence for `views`, or none when perception fails (the answer then degrades to
+/// what navi-rules says without it, and the emulator logs why).
+async fn evidence_for(s: &Emulator, query: &str, views: &[View]) -> Vec<ViewEvidence> {
+    if views.is_empty() || !s.evidence.is_available() {
+        return Vec::new();
+    }
+    match s.evidence.views(query, views).await {
+        Ok(ev) => ev,
+        Err(e) => {
+            tracing::warn!(error = %e, "perception evidence unavailable");
+            Vec::new()
+        }
+    }
+}
+
 /// The navi-rules answer to one prompt, degraded when the noise knob says so.
-fn answer(s: &Emulator, prompt: Prompt, input: &Value) -> Value {
+async fn answer(s: &Emulator, prompt: Prompt, input: &Value, views: &[View]) -> Value {
     let noisy = s.noisy();
+    let query = sub_goal_of(input)
+        .map(|g| g.visual_query)
+        .unwrap_or_default();
+    let ev = match prompt {
+        Prompt::Decompose => Vec::new(),
+        Prompt::Describe => evidence_for(s, "", views).await,
+        _ => evidence_for(s, &query, views).await,
+    };
     match prompt {
         Prompt::Decompose => {
             let text = input
@@ -514,7 +607,7 @@ fn answer(s: &Emulator, prompt: Prompt, input: &Value) -> Value {
                 .and_then(|v| serde_json::from_value(v.clone()).ok())
                 .unwrap_or_default();
             let mut ranked = match &g {
-                Some(g) => rules::rank_views(g, &yaws, &excluded, &[]),
+                Some(g) => rules::rank_views(g, &yaws, &excluded, &ev),
                 None => Vec::new(),
             };
             if noisy {
@@ -540,8 +633,8 @@ fn answer(s: &Emulator, prompt: Prompt, input: &Value) -> Value {
                 })
                 .unwrap_or_default();
             let mut r = match sub_goal_of(input) {
-                Some(g) => rules::refine(&g, &views, &[]),
-                None => rules::refine(&placeholder_goal(), &views, &[]),
+                Some(g) => rules::refine(&g, &views, &ev),
+                None => rules::refine(&placeholder_goal(), &views, &ev),
             };
             if noisy && !views.is_empty() {
                 r.best_index = lock(&s.rng).random_range(0..views.len() as u32);
@@ -560,7 +653,7 @@ fn answer(s: &Emulator, prompt: Prompt, input: &Value) -> Value {
                 .get("place")
                 .and_then(|p| serde_json::from_value(p.clone()).ok());
             let g = sub_goal_of(input).unwrap_or_else(placeholder_goal);
-            let mut v = rules::verify(&g, assoc, place.as_ref());
+            let mut v = rules::verify(&g, assoc, place.as_ref(), &ev);
             if noisy {
                 let all = [
                     Verdict::Commit,
@@ -578,7 +671,7 @@ fn answer(s: &Emulator, prompt: Prompt, input: &Value) -> Value {
             json!({"verdict": v.verdict, "rationale": v.rationale})
         }
         Prompt::Describe => {
-            let sig = rules::describe(&[]);
+            let sig = rules::describe(&ev);
             json!({"room_type": sig.room_type, "room_confidence": sig.room_confidence,
                    "objects": sig.objects, "description": sig.description})
         }
@@ -636,20 +729,22 @@ mod tests {
         assert!("teapot".parse::<Fault>().is_err());
     }
 
-    #[test]
-    fn noise_degrades_answers() {
+    #[tokio::test]
+    async fn noise_degrades_answers() {
         let input = json!({"instruction": "Walk into the kitchen and stop at the sink."});
         let clean = answer(
             &Emulator::new(EmulatorConfig::default()),
             Prompt::Decompose,
             &input,
-        );
+            &[],
+        )
+        .await;
         assert_eq!(clean["sub_goals"][1]["visual_query"], "sink");
         let noisy = Emulator::new(EmulatorConfig {
             noise: 1.0,
             ..EmulatorConfig::default()
         });
-        let degraded = answer(&noisy, Prompt::Decompose, &input);
+        let degraded = answer(&noisy, Prompt::Decompose, &input, &[]).await;
         assert_eq!(degraded["sub_goals"][1]["visual_query"], "");
     }
 }

@@ -38,6 +38,8 @@ pub enum ReasoningError {
     Image(String),
     #[error("reading {path}: {reason}")]
     Read { path: String, reason: String },
+    #[error("{0}")]
+    Perception(String),
 }
 
 impl ReasoningError {
@@ -55,7 +57,10 @@ impl ReasoningError {
             E::InvalidRequest { .. } | E::Image(_) => ErrorCode::InvalidArgument,
             E::UnknownBackbone { .. } => ErrorCode::NotFound,
             E::Config(_) | E::Http(_) | E::Read { .. } => ErrorCode::Internal,
-            E::Upstream { .. } | E::RetriesExhausted { .. } | E::InvalidReply { .. } => {
+            E::Upstream { .. }
+            | E::RetriesExhausted { .. }
+            | E::InvalidReply { .. }
+            | E::Perception(_) => {
                 ErrorCode::Unavailable
             }
             E::Overloaded { .. } | E::RateLimited { .. } => ErrorCode::ResourceExhausted,
@@ -77,6 +82,7 @@ impl ReasoningError {
             E::Http(_) => "http_client",
             E::Image(_) => "invalid_image",
             E::Read { .. } => "read_failed",
+            E::Perception(_) => "perception_unavailable",
         }
     }
 }

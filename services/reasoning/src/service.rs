@@ -284,7 +284,26 @@ pub async fn run(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ReasoningError> {
-    run_with_evidence(config, Arc::new(NoEvidence), listener, shutdown).await
+    let evidence = evidence_from_config(&config)?;
+    run_with_evidence(config, evidence, listener, shutdown).await
+}
+
+/// The perception client the configuration names, or [`NoEvidence`]. The channel
+/// connects lazily: a perception service that is not up yet fails calls, not startup.
+pub fn evidence_from_config(config: &ReasoningConfig) -> Result<Arc<dyn Evidence>, ReasoningError> {
+    match &config.perception_url {
+        None => Ok(Arc::new(NoEvidence)),
+        Some(url) => {
+            let channel = navi_service::runner::endpoint(url)
+                .map_err(|e| ReasoningError::Config(format!("NAVI_REASONING_PERCEPTION_URL {url}: {e}")))?
+                .connect_lazy();
+            Ok(Arc::new(crate::perception::PerceptionEvidence::new(
+                channel,
+                &config.perception_backend,
+                config.server.max_message_bytes,
+            )))
+        }
+    }
 }
 
 /// Like [`run`], with a perception evidence source for navi-rules.

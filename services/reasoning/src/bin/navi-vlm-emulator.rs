@@ -62,6 +62,13 @@ struct Args {
     /// Faults for the first requests, comma-separated (ok,429,500,timeout,truncated,malformed).
     #[arg(long, env = "NAVI_EMULATOR_SCRIPT", value_delimiter = ',')]
     script: Vec<Fault>,
+    /// Perception service (gRPC URL) whose detections and scene labels navi-rules
+    /// uses on the images of each request; without it answers are direction-only.
+    #[arg(long, env = "NAVI_EMULATOR_PERCEPTION_URL")]
+    perception: Option<String>,
+    /// Perception backend to ask (empty: the server's default).
+    #[arg(long, env = "NAVI_EMULATOR_PERCEPTION_BACKEND", default_value = "")]
+    perception_backend: String,
 }
 
 #[tokio::main]
@@ -113,8 +120,16 @@ async fn main() -> anyhow::Result<()> {
     };
     let listener = tokio::net::TcpListener::bind(a.listen).await?;
     tracing::info!(addr = %listener.local_addr()?, "vlm emulator listening");
+    let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match &a.perception {
+        Some(url) => std::sync::Arc::new(navi_reasoning::perception::PerceptionEvidence::new(
+            navi_service::runner::endpoint(url)?.connect_lazy(),
+            &a.perception_backend,
+            a.max_body_bytes,
+        )),
+        None => std::sync::Arc::new(navi_reasoning::rules::NoEvidence),
+    };
     serve(
-        Emulator::new(cfg),
+        Emulator::with_evidence(cfg, evidence),
         listener,
         navi_service::shutdown_signal(),
     )

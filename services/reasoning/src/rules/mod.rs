@@ -14,12 +14,25 @@ use navi_domain::{AssociationKind, CompletionType, Direction, SubGoal, Verdict, 
 /// What perception says about one view, for the sub-goal's visual query.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ViewEvidence {
-    /// Best detection confidence of the visual query in this view, 0..1.
+    /// Best detection confidence of the visual query in this view, 0..1 (`None`: the
+    /// query was not asked or maps to nothing perception knows).
     pub phrase_score: Option<f32>,
+    /// Fraction of the image the best detection of the query covers.
+    pub phrase_area: Option<f32>,
+    /// Box of the best detection of the query, pixels (x_min, y_min, x_max, y_max).
+    pub phrase_box: Option<[f32; 4]>,
+    /// Best doorway detection (room changes go through one).
+    pub door_score: Option<f32>,
+    pub door_area: Option<f32>,
+    pub door_box: Option<[f32; 4]>,
     /// Fraction of the lower image that is traversable floor, 0..1.
     pub floor_fraction: Option<f32>,
-    /// Scene label of the view ("bedroom"), when known.
+    /// Scene label of the view ("bedroom"), when confident.
     pub scene_label: Option<String>,
+    /// Room-type distribution, most likely first.
+    pub rooms: Vec<(String, f32)>,
+    /// Object classes visible in the view.
+    pub objects: Vec<String>,
 }
 
 /// A source of perception evidence (the perception service, once it exists).
@@ -84,7 +97,20 @@ fn direction_name(d: Direction) -> &'static str {
     }
 }
 
+/// Whether a sub-goal is about changing rooms (so doorways are what to head for).
+fn is_room_change(g: &SubGoal) -> bool {
+    matches!(
+        g.completion,
+        CompletionType::RoomEnter
+            | CompletionType::RoomExit
+            | CompletionType::PortalTraverse
+            | CompletionType::PortalStop
+    )
+}
+
 /// Ranks views (given by their yaws) for a sub-goal; excluded views are left out.
+/// With perception evidence, the view showing the visual query (or, for room
+/// changes, a doorway) wins over the direction word; without, direction alone ranks.
 pub fn rank_views(
     sub_goal: &SubGoal,
     yaws_deg: &[f64],
@@ -92,7 +118,10 @@ pub fn rank_views(
     evidence: &[ViewEvidence],
 ) -> Vec<RankedView> {
     let want = direction_yaw_deg(sub_goal.direction);
-    let with_evidence = evidence.iter().any(|e| e.phrase_score.is_some());
+    let with_evidence = evidence
+        .iter()
+        .any(|e| e.phrase_score.is_some() || e.door_score.is_some());
+    let portal = is_room_change(sub_goal);
     let mut ranked: Vec<RankedView> = yaws_deg
         .iter()
         .enumerate()
@@ -101,26 +130,43 @@ pub fn rank_views(
             let off = angle_between_deg(*yaw, want);
             let dir_score = (1.0 - off / 180.0) as f32;
             let ev = evidence.get(i).cloned().unwrap_or_default();
-            let (score, reason) = match ev.phrase_score {
-                Some(p) if with_evidence => {
-                    let floor = ev.floor_fraction.unwrap_or(0.0);
-                    let s = 0.6 * p.clamp(0.0, 1.0) + 0.3 * dir_score + 0.1 * floor.clamp(0.0, 1.0);
-                    (
-                        s,
-                        format!(
-                            "navi-rules: '{}' detected at {p:.2}; view at {yaw:.0} deg is {off:.0} deg from the {} direction",
-                            sub_goal.visual_query,
-                            direction_name(sub_goal.direction)
-                        ),
-                    )
-                }
-                _ => (
+            let dir_name = direction_name(sub_goal.direction);
+            let (score, reason) = if with_evidence {
+                let phrase = ev.phrase_score.unwrap_or(0.0).clamp(0.0, 1.0);
+                let door = if portal {
+                    ev.door_score.unwrap_or(0.0).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let floor = ev.floor_fraction.unwrap_or(0.0).clamp(0.0, 1.0);
+                let seen = phrase.max(door);
+                // A direction word is a strong prior: the first clause of most
+                // instructions is a turn. Evidence decides among nearby views and
+                // overrides the direction only when it is clear.
+                let w_dir = if sub_goal.direction == Direction::None {
+                    0.1
+                } else {
+                    0.3
+                };
+                let s = (1.0 - w_dir - 0.15) * seen + w_dir * dir_score + 0.15 * floor;
+                let what = if door > phrase {
+                    "a doorway".to_string()
+                } else {
+                    format!("'{}'", sub_goal.visual_query)
+                };
+                (
+                    s,
+                    format!(
+                        "navi-rules: {what} detected at {seen:.2}, floor {floor:.2}; view at {yaw:.0} deg is {off:.0} deg from the {dir_name} direction"
+                    ),
+                )
+            } else {
+                (
                     dir_score,
                     format!(
-                        "navi-rules, direction-only (no perception evidence): view at {yaw:.0} deg is {off:.0} deg from the sub-goal direction {} ({want:.0} deg)",
-                        direction_name(sub_goal.direction)
+                        "navi-rules, direction-only (no perception evidence): view at {yaw:.0} deg is {off:.0} deg from the sub-goal direction {dir_name} ({want:.0} deg)"
                     ),
-                ),
+                )
             };
             RankedView {
                 view_index: i as u32,
@@ -137,21 +183,53 @@ pub fn rank_views(
     ranked
 }
 
-/// Picks among the refinement views by direction (and evidence when present); the
-/// target point is the centre of the lower half of the chosen view, where the floor
-/// ahead usually is.
+/// Where on the floor to head for in a view: under the detected query (or doorway),
+/// else `None` (the caller's default point ahead).
+fn target_point(sub_goal: &SubGoal, ev: &ViewEvidence, w: u32, h: u32) -> Option<(f32, f32)> {
+    let phrase = ev
+        .phrase_box
+        .filter(|_| ev.phrase_score.unwrap_or(0.0) >= 0.3);
+    let door = ev
+        .door_box
+        .filter(|_| is_room_change(sub_goal) && ev.door_score.unwrap_or(0.0) >= 0.3);
+    let b = match (phrase, door) {
+        (Some(_), Some(d)) if ev.door_score > ev.phrase_score => d,
+        (Some(p), _) => p,
+        (None, Some(d)) => d,
+        (None, None) => return None,
+    };
+    let (w, h) = (w as f32, h as f32);
+    let x = ((b[0] + b[2]) / 2.0).clamp(0.0, w - 1.0);
+    // The bottom of the box is where the thing meets the floor; never aim above the
+    // horizon or into the robot's feet.
+    let y = b[3].clamp(h * 0.55, h * 0.92);
+    Some((x, y))
+}
+
+/// Picks among the refinement views by evidence and direction; the target point
+/// lies under the detected query or doorway when there is one.
 pub fn refine(
     sub_goal: &SubGoal,
     views: &[(f64, u32, u32)],
     evidence: &[ViewEvidence],
 ) -> Refinement {
+    // The three views are -30, 0 and +30 deg around the coarse pick; the direction
+    // word still nudges toward its side (a "left" pick at 60 deg refines to 90).
     let yaws: Vec<f64> = views.iter().map(|v| v.0).collect();
     let ranked = rank_views(sub_goal, &yaws, &[], evidence);
     let best = ranked.first().map(|r| r.view_index).unwrap_or(0);
     let (_, w, h) = views.get(best as usize).copied().unwrap_or((0.0, 0, 0));
+    let point = evidence
+        .get(best as usize)
+        .and_then(|ev| target_point(sub_goal, ev, w, h));
     Refinement {
         best_index: best,
-        target_point_px: (w > 0 && h > 0).then(|| (w as f32 / 2.0, h as f32 * 0.75)),
+        target_point_px: point.or_else(|| {
+            let perceived = evidence
+                .iter()
+                .any(|e| e.phrase_score.is_some() || e.door_score.is_some());
+            (w > 0 && h > 0 && !perceived).then(|| (w as f32 / 2.0, h as f32 * 0.75))
+        }),
         reason: ranked
             .first()
             .map(|r| r.reason.clone())
@@ -166,11 +244,100 @@ fn words(s: &str) -> Vec<String> {
         .collect()
 }
 
-/// Verifies progress from the association and the place description.
+/// Room names of instructions onto the perception model's room types.
+const ROOM_WORDS: [(&str, &str); 40] = [
+    ("bedroom", "bedroom"),
+    ("bed room", "bedroom"),
+    ("nursery", "bedroom"),
+    ("guest room", "bedroom"),
+    ("kitchen", "kitchen"),
+    ("pantry", "kitchen"),
+    ("bathroom", "bathroom"),
+    ("washroom", "bathroom"),
+    ("restroom", "bathroom"),
+    ("powder room", "bathroom"),
+    ("toilet room", "bathroom"),
+    ("living room", "living_room"),
+    ("living area", "living_room"),
+    ("sitting room", "living_room"),
+    ("family room", "living_room"),
+    ("lounge", "living_room"),
+    ("tv room", "living_room"),
+    ("dining room", "dining_room"),
+    ("dining area", "dining_room"),
+    ("hallway", "hallway"),
+    ("corridor", "hallway"),
+    ("passage", "hallway"),
+    ("walkway", "hallway"),
+    ("office", "office"),
+    ("study", "office"),
+    ("library", "library"),
+    ("reading room", "library"),
+    ("storage", "storage"),
+    ("storeroom", "storage"),
+    ("closet", "storage"),
+    ("laundry", "laundry"),
+    ("utility room", "laundry"),
+    ("entrance hall", "entrance_hall"),
+    ("entryway", "entrance_hall"),
+    ("foyer", "entrance_hall"),
+    ("lobby", "entrance_hall"),
+    ("stair landing", "stairs_landing"),
+    ("landing", "stairs_landing"),
+    ("hall", "hallway"),
+    ("den", "living_room"),
+];
+
+/// The room type an entity names ("the lounge" is living_room), if any. Longer names
+/// win ("entrance hall" before "hall").
+pub fn room_type_of(entity: &str) -> Option<&'static str> {
+    let e = format!(" {} ", words_all(entity).join(" "));
+    let mut best: Option<(&str, usize)> = None;
+    for (name, room) in ROOM_WORDS {
+        if e.contains(&format!(" {name} ")) && best.is_none_or(|(_, n)| name.len() > n) {
+            best = Some((room, name.len()));
+        }
+    }
+    best.map(|(r, _)| r)
+}
+
+fn words_all(s: &str) -> Vec<String> {
+    s.split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .map(str::to_lowercase)
+        .collect()
+}
+
+/// The room the views agree on, with the share of views that say so.
+pub fn place_room(evidence: &[ViewEvidence]) -> Option<(String, f32)> {
+    let mut votes: Vec<(String, usize)> = Vec::new();
+    for l in evidence.iter().filter_map(|e| e.scene_label.clone()) {
+        match votes.iter_mut().find(|(k, _)| *k == l) {
+            Some((_, n)) => *n += 1,
+            None => votes.push((l, 1)),
+        }
+    }
+    votes.sort_by_key(|v| std::cmp::Reverse(v.1));
+    votes
+        .into_iter()
+        .next()
+        .map(|(r, n)| (r, n as f32 / evidence.len().max(1) as f32))
+}
+
+/// A detection of the query counts as "reached" from this fraction of the image.
+const REACH_AREA: f32 = 0.015;
+/// ... and as "stop at it" from this fraction.
+const STOP_AREA: f32 = 0.03;
+/// Share of the six views that must agree on the room.
+const ROOM_SHARE: f32 = 0.5;
+
+/// Verifies progress from perception evidence over the visit's views when there is
+/// some, else from the place description.
 pub fn verify(
     sub_goal: &SubGoal,
     association: AssociationKind,
     semantics: Option<&Signature>,
+    evidence: &[ViewEvidence],
 ) -> Verification {
     let v = |verdict, rationale: String| Verification {
         verdict,
@@ -182,6 +349,126 @@ pub fn verify(
             "the place is ambiguous, which never advances the instruction".into(),
         );
     }
+    let perceived = evidence
+        .iter()
+        .any(|e| e.scene_label.is_some() || e.phrase_score.is_some() || !e.rooms.is_empty());
+    if perceived {
+        return verify_from_evidence(sub_goal, association, evidence)
+            .map(|(verdict, why)| v(verdict, why))
+            .unwrap_or_else(|| verify_from_description(sub_goal, association, semantics));
+    }
+    verify_from_description(sub_goal, association, semantics)
+}
+
+fn verify_from_evidence(
+    g: &SubGoal,
+    association: AssociationKind,
+    evidence: &[ViewEvidence],
+) -> Option<(Verdict, String)> {
+    let rooms: Vec<&'static str> = g.entities.iter().filter_map(|e| room_type_of(e)).collect();
+    let here = place_room(evidence);
+    let here_name = here
+        .as_ref()
+        .map(|(r, s)| format!("{r} ({:.0} % of views)", s * 100.0))
+        .unwrap_or_else(|| "unknown".into());
+    let in_room = |r: &str| {
+        here.as_ref()
+            .is_some_and(|(h, s)| h == r && *s >= ROOM_SHARE)
+    };
+    let miss = |why: String| {
+        if association == AssociationKind::Same {
+            (Verdict::Wrong, format!("{why}, at a place visited before"))
+        } else {
+            (Verdict::Intermediate, why)
+        }
+    };
+    match g.completion {
+        CompletionType::RoomEnter | CompletionType::RoomExit if !rooms.is_empty() => {
+            let (exited, target) = if g.completion == CompletionType::RoomExit {
+                (rooms.first().copied(), rooms.get(1).copied())
+            } else {
+                (None, rooms.last().copied())
+            };
+            if let Some(t) = target {
+                return Some(if in_room(t) {
+                    (Verdict::Commit, format!("scene labels place this in {here_name}, the sub-goal's {t}"))
+                } else {
+                    miss(format!("scene labels say {here_name}, not {t}"))
+                });
+            }
+            let x = exited?;
+            Some(match &here {
+                Some((h, s)) if h != x && *s >= ROOM_SHARE => (
+                    Verdict::Commit,
+                    format!("scene labels say {here_name}: out of the {x}"),
+                ),
+                _ => miss(format!("scene labels say {here_name}: not yet out of the {x}")),
+            })
+        }
+        CompletionType::ObjectReach | CompletionType::ObjectStop | CompletionType::PortalStop => {
+            let need = if g.completion == CompletionType::ObjectReach {
+                REACH_AREA
+            } else {
+                STOP_AREA
+            };
+            let door = g.completion == CompletionType::PortalStop;
+            let best = evidence
+                .iter()
+                .map(|e| {
+                    if door {
+                        (e.door_score.unwrap_or(0.0), e.door_area.unwrap_or(0.0))
+                    } else {
+                        (e.phrase_score.unwrap_or(0.0), e.phrase_area.unwrap_or(0.0))
+                    }
+                })
+                .max_by(|a, b| (a.0 * a.1.sqrt()).total_cmp(&(b.0 * b.1.sqrt())));
+            let what = if door {
+                "a doorway".to_string()
+            } else {
+                format!("'{}'", g.visual_query)
+            };
+            if !door && evidence.iter().all(|e| e.phrase_score.is_none()) {
+                // The query maps to nothing perception knows: fall back on words.
+                return None;
+            }
+            Some(match best {
+                Some((s, a)) if s >= 0.5 && a >= need => (
+                    Verdict::Commit,
+                    format!("{what} detected at {s:.2} covering {:.1} % of a view", a * 100.0),
+                ),
+                Some((s, a)) if s >= 0.5 => (
+                    Verdict::Intermediate,
+                    format!("{what} in sight at {s:.2} but small ({:.1} % of a view): not there yet", a * 100.0),
+                ),
+                _ => miss(format!("{what} not detected here")),
+            })
+        }
+        CompletionType::PortalTraverse => {
+            if let Some(t) = rooms.last() {
+                return Some(if in_room(t) {
+                    (Verdict::Commit, format!("through: scene labels say {here_name}"))
+                } else {
+                    miss(format!("scene labels say {here_name}, not {t}"))
+                });
+            }
+            Some((
+                Verdict::Commit,
+                "a portal traversal without a named room completes on arrival".into(),
+            ))
+        }
+        _ => None,
+    }
+}
+
+fn verify_from_description(
+    sub_goal: &SubGoal,
+    association: AssociationKind,
+    semantics: Option<&Signature>,
+) -> Verification {
+    let v = |verdict, rationale: String| Verification {
+        verdict,
+        rationale: format!("navi-rules: {rationale}"),
+    };
     let target: Vec<String> = if sub_goal.visual_query.is_empty() {
         sub_goal.entities.iter().flat_map(|e| words(e)).collect()
     } else {
@@ -230,31 +517,35 @@ pub fn verify(
     }
 }
 
-/// Describes a place from per-view evidence (scene labels); without perception it
-/// says it knows nothing.
+/// Describes a place from per-view evidence (scene labels and visible objects);
+/// without perception it says it knows nothing.
 pub fn describe(evidence: &[ViewEvidence]) -> Signature {
-    let mut labels: Vec<(String, usize)> = Vec::new();
-    for l in evidence.iter().filter_map(|e| e.scene_label.clone()) {
-        match labels.iter_mut().find(|(k, _)| *k == l) {
-            Some((_, n)) => *n += 1,
-            None => labels.push((l, 1)),
+    let mut objects: Vec<String> = Vec::new();
+    for o in evidence.iter().flat_map(|e| e.objects.iter()) {
+        if !objects.contains(o) {
+            objects.push(o.clone());
         }
     }
-    labels.sort_by_key(|l| std::cmp::Reverse(l.1));
-    match labels.first() {
-        Some((room, n)) => Signature {
-            room_type: room.clone(),
-            room_confidence: *n as f32 / evidence.len().max(1) as f32,
-            objects: Vec::new(),
+    match place_room(evidence) {
+        Some((room, share)) => Signature {
             description: format!(
-                "navi-rules: scene labels say {room} in {n} of {} views",
-                evidence.len()
+                "navi-rules: scene labels say {room} in {:.0} of {} views; visible: {}",
+                share * evidence.len() as f32,
+                evidence.len(),
+                if objects.is_empty() {
+                    "nothing known".to_string()
+                } else {
+                    objects.join(", ")
+                }
             ),
+            room_type: room,
+            room_confidence: share,
+            objects,
         },
         None => Signature {
             room_type: "unknown".into(),
             room_confidence: 0.0,
-            objects: Vec::new(),
+            objects,
             description: "navi-rules has no perception evidence: no description".into(),
         },
     }
@@ -323,14 +614,116 @@ mod tests {
             (AssociationKind::New, None, Verdict::Uncertain),
         ];
         for (a, s, want) in cases {
-            assert_eq!(verify(&g, a, s).verdict, want, "{a:?}");
+            assert_eq!(verify(&g, a, s, &[]).verdict, want, "{a:?}");
         }
         let mut turn = goal(Direction::Left, "");
         turn.entities.clear();
         turn.completion = CompletionType::DirectionFollow;
         assert_eq!(
-            verify(&turn, AssociationKind::New, None).verdict,
+            verify(&turn, AssociationKind::New, None, &[]).verdict,
             Verdict::Commit
         );
+    }
+
+    #[test]
+    fn room_names_map_onto_room_types() {
+        let cases = [
+            ("the lounge", Some("living_room")),
+            ("living room", Some("living_room")),
+            ("the entrance hall", Some("entrance_hall")),
+            ("hall", Some("hallway")),
+            ("the stair landing", Some("stairs_landing")),
+            ("washroom", Some("bathroom")),
+            ("the study", Some("office")),
+            ("storage area", Some("storage")),
+            ("dining area", Some("dining_room")),
+            ("the sofa", None),
+            ("hallmark card", None),
+        ];
+        for (e, want) in cases {
+            assert_eq!(room_type_of(e), want, "{e}");
+        }
+    }
+
+    fn room_views(labels: &[&str]) -> Vec<ViewEvidence> {
+        labels
+            .iter()
+            .map(|l| ViewEvidence {
+                scene_label: (!l.is_empty()).then(|| l.to_string()),
+                rooms: vec![(l.to_string(), 0.8)],
+                phrase_score: Some(0.0),
+                ..Default::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn room_sub_goals_are_verified_from_scene_labels() {
+        let mut enter = goal(Direction::None, "bedroom");
+        enter.completion = CompletionType::RoomEnter;
+        enter.entities = vec!["the bedroom".into()];
+        let inside = room_views(&["bedroom", "bedroom", "bedroom", "hallway", "bedroom", ""]);
+        let outside = room_views(&["hallway", "hallway", "bedroom", "hallway", "", ""]);
+        let v = |g: &SubGoal, a, ev: &[ViewEvidence]| verify(g, a, None, ev).verdict;
+        assert_eq!(v(&enter, AssociationKind::New, &inside), Verdict::Commit);
+        assert_eq!(v(&enter, AssociationKind::New, &outside), Verdict::Intermediate);
+        assert_eq!(v(&enter, AssociationKind::Same, &outside), Verdict::Wrong);
+        assert_eq!(v(&enter, AssociationKind::Ambiguous, &inside), Verdict::Uncertain);
+        let mut exit = enter.clone();
+        exit.completion = CompletionType::RoomExit;
+        exit.entities = vec!["the bedroom".into()];
+        assert_eq!(v(&exit, AssociationKind::New, &outside), Verdict::Commit);
+        assert_eq!(v(&exit, AssociationKind::New, &inside), Verdict::Intermediate);
+        // "exit the bedroom into the hallway": the second room is the target.
+        exit.entities.push("the hallway".into());
+        assert_eq!(v(&exit, AssociationKind::New, &outside), Verdict::Commit);
+    }
+
+    #[test]
+    fn object_stops_need_the_object_close_enough() {
+        let mut g = goal(Direction::None, "sink");
+        g.completion = CompletionType::ObjectStop;
+        let seen = |score: f32, area: f32| {
+            let mut ev = vec![
+                ViewEvidence {
+                    phrase_score: Some(0.0),
+                    ..Default::default()
+                };
+                6
+            ];
+            ev[2].phrase_score = Some(score);
+            ev[2].phrase_area = Some(area);
+            ev
+        };
+        let v = |ev: &[ViewEvidence]| verify(&g, AssociationKind::New, None, ev).verdict;
+        assert_eq!(v(&seen(0.9, 0.08)), Verdict::Commit);
+        assert_eq!(v(&seen(0.9, 0.005)), Verdict::Intermediate);
+        assert_eq!(v(&seen(0.2, 0.08)), Verdict::Intermediate);
+        // A query perception does not know falls back on the description.
+        let unmapped = vec![ViewEvidence::default(); 6];
+        assert_eq!(v(&unmapped), Verdict::Uncertain);
+    }
+
+    #[test]
+    fn refinement_aims_under_the_detection() {
+        let mut g = goal(Direction::Left, "sofa");
+        g.completion = CompletionType::ObjectStop;
+        let mut ev = vec![
+            ViewEvidence {
+                phrase_score: Some(0.0),
+                ..Default::default()
+            };
+            3
+        ];
+        ev[2].phrase_score = Some(0.9);
+        ev[2].phrase_box = Some([150.0, 100.0, 210.0, 170.0]);
+        let views = [(-30.0, 224, 224), (0.0, 224, 224), (30.0, 224, 224)];
+        let r = refine(&g, &views, &ev);
+        assert_eq!(r.best_index, 2);
+        assert_eq!(r.target_point_px, Some((180.0, 170.0)));
+        // Nothing detected: no point, the caller's default applies.
+        ev[2].phrase_score = Some(0.0);
+        let r = refine(&g, &views, &ev);
+        assert_eq!(r.target_point_px, None);
     }
 }

@@ -1,0 +1,711 @@
+//! `navi sweep`, `navi worker` and `navi report`: sweeps as durable jobs in a store
+//! (Postgres, or the embedded SQLite default), run by in-process or separate worker
+//! processes, and their reports as JSON, Markdown and self-contained HTML.
+
+use crate::cluster::{Cluster, ClusterOptions, Remote};
+use anyhow::Context;
+use navi_orchestrator::report::SweepReport;
+use navi_orchestrator::sweep::{Configuration, SweepPlan, Worker, WorkerConfig, WorkerReport};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The embedded store, used when no `--store` is given.
+pub const DEFAULT_STORE: &str = "sqlite://.navi/navi.db";
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct SweepArgs {
+    /// Backbones, comma-separated (`emulator`: navi-rules over the OpenAI protocol;
+    /// `navi-rules`: in-process rules; or any configured backbone).
+    #[arg(long, value_delimiter = ',', default_value = "emulator")]
+    pub backbones: Vec<String>,
+    /// Hop budgets, comma-separated: one configuration each.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2,3")]
+    pub hops: Vec<u32>,
+    /// An R2R-CE file (gzipped or not) instead of a built-in split.
+    #[arg(long, conflicts_with = "split")]
+    pub episodes: Option<PathBuf>,
+    /// Split of the environment (built-in: train, val_seen, val_unseen).
+    #[arg(long)]
+    pub split: Option<String>,
+    /// At most this many episodes, in order.
+    #[arg(long, default_value_t = 100)]
+    pub limit: usize,
+    /// Episodes run at once in this process; 0 only enqueues the sweep (for
+    /// `navi worker` processes).
+    #[arg(long, default_value_t = 4)]
+    pub workers: usize,
+    /// Store URL: postgres://... or sqlite://PATH.
+    #[arg(long, default_value = DEFAULT_STORE)]
+    pub store: String,
+    /// Use running services instead of starting them:
+    /// `environment=URL,reasoning=URL,localnav=URL,place=URL[,perception=URL]`.
+    #[arg(long)]
+    pub cluster: Option<String>,
+    /// Action limit per episode (the simulator's; default: the simulator's default).
+    #[arg(long)]
+    pub max_actions: Option<u32>,
+    /// Upper bound on select-move-verify cycles (a loop parameter of every job).
+    #[arg(long)]
+    pub max_cycles: Option<u32>,
+    /// How often a job may be tried (an expired lease counts as a try).
+    #[arg(long, default_value_t = 3)]
+    pub max_attempts: u32,
+    #[arg(long)]
+    pub label: Option<String>,
+    /// Where the report of the finished sweep goes (a folder per sweep).
+    #[arg(long, default_value = ".navi/reports")]
+    pub report_dir: PathBuf,
+    #[command(flatten)]
+    pub lease: LeaseArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct LeaseArgs {
+    /// How long a claimed job stays this worker's without a heartbeat.
+    #[arg(long, default_value_t = 30_000)]
+    pub lease_ms: u64,
+    /// Heartbeat period (at most half the lease).
+    #[arg(long, default_value_t = 10_000)]
+    pub heartbeat_ms: u64,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct WorkerArgs {
+    /// The sweep to work on.
+    #[arg(long)]
+    pub sweep: i64,
+    #[arg(long, default_value = DEFAULT_STORE)]
+    pub store: String,
+    /// Episodes run at once.
+    #[arg(long, default_value_t = 2)]
+    pub concurrency: usize,
+    /// Recorded with claims and results (default: worker-PID).
+    #[arg(long)]
+    pub worker_id: Option<String>,
+    /// Running services to use instead of the sweep's (see `navi sweep --cluster`).
+    #[arg(long)]
+    pub cluster: Option<String>,
+    #[command(flatten)]
+    pub lease: LeaseArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ReportArgs {
+    pub sweep_id: i64,
+    #[arg(long, default_value = DEFAULT_STORE)]
+    pub store: String,
+    /// Folder for report.json, report.md and report.html.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What a worker needs to set up the environment of a sweep's jobs; stored as the
+/// sweep's config.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Setup {
+    pub split: String,
+    /// The R2R-CE file behind split `run`.
+    pub dataset: Option<PathBuf>,
+    pub episodes_per_split: usize,
+    pub max_actions: Option<u32>,
+    /// `--cluster` of the sweep, when it ran on running services.
+    pub cluster: Option<String>,
+}
+
+/// Parses `environment=URL,reasoning=URL,localnav=URL,place=URL[,perception=URL]`.
+pub fn parse_cluster(spec: &str) -> anyhow::Result<Remote> {
+    let mut get = std::collections::HashMap::new();
+    for part in spec.split(',').filter(|p| !p.trim().is_empty()) {
+        let (k, v) = part
+            .split_once('=')
+            .with_context(|| format!("--cluster: {part:?} is not name=URL"))?;
+        let k = k.trim();
+        if !matches!(
+            k,
+            "environment" | "reasoning" | "localnav" | "place" | "perception"
+        ) {
+            anyhow::bail!(
+                "--cluster: unknown service {k:?} (environment, reasoning, localnav, place, perception)"
+            );
+        }
+        get.insert(k.to_string(), v.trim().to_string());
+    }
+    let mut need = |k: &str| {
+        get.remove(k)
+            .with_context(|| format!("--cluster: no {k}=URL"))
+    };
+    Ok(Remote {
+        environment: need("environment")?,
+        reasoning: need("reasoning")?,
+        localnav: need("localnav")?,
+        place: need("place")?,
+        perception: get.remove("perception"),
+    })
+}
+
+fn redis_url() -> Option<String> {
+    std::env::var("NAVI_REDIS_URL")
+        .ok()
+        .or_else(|| Some("redis://127.0.0.1:6379".into()))
+}
+
+/// The cluster a sweep's jobs run on: the running services of `--cluster` (given
+/// here, else the sweep's), or every service started in this process.
+pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result<Cluster> {
+    match cluster.or(setup.cluster.as_deref()) {
+        Some(spec) => Cluster::connect(&parse_cluster(spec)?).await,
+        None => {
+            let mut sim = navi_sim::SimConfig {
+                episodes_per_split: setup.episodes_per_split.max(1),
+                datasets: setup
+                    .dataset
+                    .iter()
+                    .map(|p| ("run".to_string(), p.clone()))
+                    .collect(),
+                ..navi_sim::SimConfig::default()
+            };
+            if let Some(m) = setup.max_actions {
+                sim.max_actions = m;
+            }
+            Cluster::start(ClusterOptions {
+                sim,
+                emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+                redis_url: redis_url(),
+            })
+            .await
+        }
+    }
+}
+
+fn worker_config(id: String, sweep: i64, concurrency: usize, lease: &LeaseArgs) -> WorkerConfig {
+    WorkerConfig {
+        concurrency,
+        lease: Duration::from_millis(lease.lease_ms),
+        heartbeat: Duration::from_millis(lease.heartbeat_ms),
+        ..WorkerConfig::new(id, sweep)
+    }
+}
+
+async fn shutdown_signal() {
+    if tokio::signal::ctrl_c().await.is_err() {
+        std::future::pending::<()>().await;
+    }
+}
+
+/// `navi sweep`.
+pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let dataset = args
+        .episodes
+        .as_ref()
+        .map(|p| std::fs::canonicalize(p).with_context(|| format!("episodes file {}", p.display())))
+        .transpose()?;
+    let split = match (&dataset, &args.split) {
+        (Some(_), _) => "run".to_string(),
+        (None, Some(s)) => s.clone(),
+        (None, None) => "val_unseen".to_string(),
+    };
+    if args.hops.is_empty() || args.backbones.is_empty() {
+        anyhow::bail!("--hops and --backbones need at least one value each");
+    }
+    let setup = Setup {
+        split: split.clone(),
+        dataset,
+        episodes_per_split: args.limit.max(1),
+        max_actions: args.max_actions,
+        cluster: args.cluster.clone(),
+    };
+    let cfg = worker_config(
+        format!("sweep-{}", std::process::id()),
+        0,
+        args.workers.max(1),
+        &args.lease,
+    );
+    cfg.check()?;
+    let store = navi_store::open(&args.store)
+        .await
+        .with_context(|| format!("opening the store {}", args.store))?;
+    let cluster = cluster_for(&setup, None).await?;
+    let mut env = cluster.env.clone();
+    let list = env
+        .list_episodes(navi_proto::v1::ListEpisodesRequest {
+            split: split.clone(),
+            page_size: args.limit.clamp(1, 1000) as u32,
+            page_token: String::new(),
+        })
+        .await
+        .with_context(|| format!("listing the episodes of {split}"))?
+        .into_inner();
+    let episode_ids: Vec<String> = list
+        .episodes
+        .into_iter()
+        .map(|e| e.episode_id)
+        .take(args.limit)
+        .collect();
+    let configurations = args
+        .hops
+        .iter()
+        .map(|h| {
+            let c = Configuration::hops(*h);
+            match args.max_cycles {
+                Some(m) => c.with("max_cycles", serde_json::json!(m)),
+                None => c,
+            }
+        })
+        .collect();
+    let plan = SweepPlan {
+        label: args.label.clone().unwrap_or_else(|| {
+            format!(
+                "{split}: {} x hops {}",
+                args.backbones.join(","),
+                args.hops
+                    .iter()
+                    .map(|h| h.to_string())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            )
+        }),
+        split: split.clone(),
+        episode_ids,
+        backbones: args.backbones.clone(),
+        configurations,
+        setup: serde_json::to_value(&setup)?,
+        max_attempts: args.max_attempts,
+    };
+    let spec = plan.spec()?;
+    let jobs = spec.jobs.len();
+    let id = store
+        .create_sweep(&spec)
+        .await
+        .context("creating the sweep")?;
+    if args.workers == 0 {
+        let out = serde_json::json!({ "sweep_id": id, "jobs": jobs, "store": args.store });
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&out)?);
+        } else {
+            println!(
+                "sweep {id}: {jobs} jobs queued in {}; run `navi worker --sweep {id} --store {}`",
+                args.store, args.store
+            );
+        }
+        return Ok(());
+    }
+    if !args.json {
+        println!("sweep {id}: {jobs} jobs, {} at once", args.workers);
+    }
+    let worker = Worker::new(
+        store.clone(),
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        cluster.services.clone(),
+        WorkerConfig { sweep: id, ..cfg },
+    )?;
+    let worker_report = worker.run(shutdown_signal()).await?;
+    let report = navi_orchestrator::report::build(store.as_ref(), id).await?;
+    let dir = args.report_dir.join(format!("sweep-{id}"));
+    let files = write_report(&report, &dir)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "sweep_id": id,
+                "store": args.store,
+                "jobs": jobs,
+                "progress": report.progress,
+                "worker": worker_report,
+                "table": report.table,
+                "report": files,
+                "wall_time_s": started.elapsed().as_secs_f64(),
+            }))?
+        );
+    } else {
+        print!("{}", table_text(&report));
+        println!(
+            "{} s; report: {}",
+            started.elapsed().as_secs_f64().round(),
+            files[2].display()
+        );
+    }
+    Ok(())
+}
+
+/// `navi worker`: joins a sweep until it is finished.
+pub async fn worker(args: WorkerArgs) -> anyhow::Result<()> {
+    let store = navi_store::open(&args.store)
+        .await
+        .with_context(|| format!("opening the store {}", args.store))?;
+    let sweep = store.sweep(args.sweep).await?;
+    let setup: Setup = serde_json::from_value(sweep.config.clone())
+        .with_context(|| format!("sweep {} was not made by `navi sweep`", args.sweep))?;
+    let id = args
+        .worker_id
+        .clone()
+        .unwrap_or_else(|| format!("worker-{}", std::process::id()));
+    let cfg = worker_config(id, args.sweep, args.concurrency, &args.lease);
+    cfg.check()?;
+    let cluster = cluster_for(&setup, args.cluster.as_deref()).await?;
+    let worker = Worker::new(
+        store,
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        cluster.services.clone(),
+        cfg,
+    )?;
+    let report: WorkerReport = worker.run(shutdown_signal()).await?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{}: claimed {}, completed {} ({} resumed), lost {}, released {}",
+            report.worker_id,
+            report.claimed,
+            report.completed,
+            report.resumed,
+            report.lost,
+            report.released
+        );
+    }
+    Ok(())
+}
+
+/// `navi report`.
+pub async fn report(args: ReportArgs) -> anyhow::Result<()> {
+    let store = navi_store::open(&args.store)
+        .await
+        .with_context(|| format!("opening the store {}", args.store))?;
+    let report = navi_orchestrator::report::build(store.as_ref(), args.sweep_id).await?;
+    let dir = args
+        .out
+        .unwrap_or_else(|| PathBuf::from(format!(".navi/reports/sweep-{}", args.sweep_id)));
+    let files = write_report(&report, &dir)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "sweep_id": args.sweep_id,
+                "progress": report.progress,
+                "table": report.table,
+                "files": files,
+            }))?
+        );
+    } else {
+        print!("{}", table_text(&report));
+        for f in &files {
+            println!("{}", f.display());
+        }
+    }
+    Ok(())
+}
+
+/// Writes report.json, report.md and report.html into `dir`; returns their paths.
+pub fn write_report(report: &SweepReport, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let files = vec![
+        dir.join("report.json"),
+        dir.join("report.md"),
+        dir.join("report.html"),
+    ];
+    let contents = [
+        serde_json::to_string_pretty(report)?,
+        markdown(report),
+        html(report),
+    ];
+    for (f, c) in files.iter().zip(contents) {
+        std::fs::write(f, c).with_context(|| format!("writing {}", f.display()))?;
+    }
+    Ok(files)
+}
+
+fn pct(x: f64) -> String {
+    format!("{:.1}", x * 100.0)
+}
+
+fn opt_ms(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into())
+}
+
+/// Header and rows of the three tables, as text cells.
+struct Tables {
+    results: (Vec<&'static str>, Vec<Vec<String>>),
+    latency: (Vec<&'static str>, Vec<Vec<String>>),
+    episodes: (Vec<&'static str>, Vec<Vec<String>>),
+}
+
+fn tables(r: &SweepReport) -> Tables {
+    let results = r
+        .table
+        .iter()
+        .map(|t| {
+            vec![
+                t.backbone.clone(),
+                t.configuration.clone(),
+                t.episodes.to_string(),
+                t.errors.to_string(),
+                pct(t.sr),
+                pct(t.osr),
+                format!("{:.2}", t.ne_m),
+                format!("{:.3}", t.spl),
+                format!("{:.3}", t.ndtw),
+                format!("{:.1}", t.mean_actions),
+                t.vlm_calls.to_string(),
+                if t.calls_recorded {
+                    format!("{} / {}", t.input_tokens, t.output_tokens)
+                } else {
+                    "not recorded".into()
+                },
+                format!("{:.4}", t.cost_usd),
+                format!("{:.1}", t.mean_wall_time_s),
+            ]
+        })
+        .collect();
+    let latency = r
+        .latency
+        .iter()
+        .map(|l| {
+            vec![
+                l.backbone.clone(),
+                l.configuration.clone(),
+                l.component.clone(),
+                l.source.clone(),
+                l.count.to_string(),
+                format!("{:.1}", l.mean_ms),
+                format!("{:.1}", l.max_ms),
+                opt_ms(l.per_step_ms),
+            ]
+        })
+        .collect();
+    let episodes = r
+        .episodes
+        .iter()
+        .map(|e| {
+            vec![
+                e.job_id.to_string(),
+                e.episode_id.clone(),
+                e.backbone.clone(),
+                e.configuration.clone(),
+                e.attempt.to_string(),
+                e.worker.clone(),
+                e.success.to_string(),
+                e.oracle_success.to_string(),
+                e.ne_m
+                    .map(|v| format!("{v:.2}"))
+                    .unwrap_or_else(|| "-".into()),
+                format!("{:.3}", e.spl),
+                format!("{:.3}", e.ndtw),
+                e.actions.to_string(),
+                e.vlm_calls.to_string(),
+                format!("{:.1}", e.wall_time_s),
+                e.error.clone().unwrap_or_default(),
+            ]
+        })
+        .collect();
+    Tables {
+        results: (
+            vec![
+                "backbone",
+                "configuration",
+                "episodes",
+                "errors",
+                "SR %",
+                "OSR %",
+                "NE m",
+                "SPL",
+                "nDTW",
+                "actions",
+                "VLM calls",
+                "tokens in / out",
+                "cost $",
+                "wall s",
+            ],
+            results,
+        ),
+        latency: (
+            vec![
+                "backbone",
+                "configuration",
+                "component",
+                "source",
+                "count",
+                "mean ms",
+                "max ms",
+                "per step ms",
+            ],
+            latency,
+        ),
+        episodes: (
+            vec![
+                "job",
+                "episode",
+                "backbone",
+                "configuration",
+                "attempt",
+                "worker",
+                "success",
+                "oracle",
+                "NE m",
+                "SPL",
+                "nDTW",
+                "actions",
+                "VLM calls",
+                "wall s",
+                "error",
+            ],
+            episodes,
+        ),
+    }
+}
+
+/// The per backbone x configuration table as aligned text.
+pub fn table_text(r: &SweepReport) -> String {
+    let (head, rows) = tables(r).results;
+    let mut width: Vec<usize> = head.iter().map(|h| h.len()).collect();
+    for row in &rows {
+        for (w, c) in width.iter_mut().zip(row) {
+            *w = (*w).max(c.len());
+        }
+    }
+    let line = |cells: Vec<&str>| {
+        cells
+            .iter()
+            .zip(&width)
+            .map(|(c, w)| format!("{c:<w$}"))
+            .collect::<Vec<_>>()
+            .join("  ")
+            .trim_end()
+            .to_string()
+            + "\n"
+    };
+    let mut out = line(head.clone());
+    for row in &rows {
+        out += &line(row.iter().map(|s| s.as_str()).collect());
+    }
+    out
+}
+
+fn md_cell(s: &str) -> String {
+    s.replace('|', "\\|").replace('\n', " ")
+}
+
+fn md_table(head: &[&str], rows: &[Vec<String>]) -> String {
+    let mut out = format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(head.len()));
+    for r in rows {
+        out += &format!(
+            "| {} |\n",
+            r.iter().map(|c| md_cell(c)).collect::<Vec<_>>().join(" | ")
+        );
+    }
+    out
+}
+
+pub fn markdown(r: &SweepReport) -> String {
+    let t = tables(r);
+    let p = &r.progress;
+    format!(
+        "# Sweep {id}: {label}\n\nCreated {created}. Jobs: {done} done, {failed} failed, \
+         {running} running, {queued} queued. SR, OSR and SPL over scored episodes; NE in \
+         metres.\n\n## Per backbone and configuration\n\n{res}\n## Latency per component\n\n\
+         `vlm`: reasoning calls by kind (the service's measured latency); `phase`: cycle \
+         phases the loop timed; `episode`: whole episodes.\n\n{lat}\n## Episodes\n\n{eps}",
+        id = r.sweep.id,
+        label = md_cell(&r.sweep.label),
+        created = r.sweep.created_at.to_rfc3339(),
+        done = p.done,
+        failed = p.failed,
+        running = p.running,
+        queued = p.queued,
+        res = md_table(&t.results.0, &t.results.1),
+        lat = md_table(&t.latency.0, &t.latency.1),
+        eps = md_table(&t.episodes.0, &t.episodes.1),
+    )
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+        .replace('\'', "&#39;")
+}
+
+fn html_table(head: &[&str], rows: &[Vec<String>]) -> String {
+    let mut out = String::from("<table><thead><tr>");
+    for h in head {
+        out += &format!("<th>{}</th>", esc(h));
+    }
+    out += "</tr></thead><tbody>";
+    for r in rows {
+        out += "<tr>";
+        for c in r {
+            out += &format!("<td>{}</td>", esc(c));
+        }
+        out += "</tr>";
+    }
+    out + "</tbody></table>"
+}
+
+/// One HTML file with its style inline: no script, no external resource.
+pub fn html(r: &SweepReport) -> String {
+    let t = tables(r);
+    let p = &r.progress;
+    format!(
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\">\
+         <title>Navi sweep {id}</title><style>\
+         body{{font:14px/1.4 system-ui,sans-serif;margin:2em;color:#222}}\
+         table{{border-collapse:collapse;margin:1em 0}}\
+         th,td{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\
+         th{{background:#f0f0f0}}td:nth-child(-n+4){{text-align:left}}\
+         </style></head><body><h1>Sweep {id}: {label}</h1>\
+         <p>Created {created}. Jobs: {done} done, {failed} failed, {running} running, \
+         {queued} queued.</p><h2>Per backbone and configuration</h2>{res}\
+         <h2>Latency per component</h2>{lat}<h2>Episodes</h2>{eps}</body></html>\n",
+        id = r.sweep.id,
+        label = esc(&r.sweep.label),
+        created = esc(&r.sweep.created_at.to_rfc3339()),
+        done = p.done,
+        failed = p.failed,
+        running = p.running,
+        queued = p.queued,
+        res = html_table(&t.results.0, &t.results.1),
+        lat = html_table(&t.latency.0, &t.latency.1),
+        eps = html_table(&t.episodes.0, &t.episodes.1),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cluster_addresses_are_parsed_strictly() {
+        let r = parse_cluster(
+            "environment=http://a:1,reasoning=http://b:2,localnav=http://c:3,place=http://d:4",
+        )
+        .expect("parse");
+        assert_eq!(
+            (r.environment.as_str(), r.place.as_str()),
+            ("http://a:1", "http://d:4")
+        );
+        assert!(r.perception.is_none());
+        for bad in [
+            "environment=http://a:1",
+            "environment=http://a:1,reasoning=x,localnav=y,place=z,gpu=w",
+            "environment",
+        ] {
+            assert!(parse_cluster(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn reports_escape_what_they_show() {
+        assert_eq!(esc("<b>&\"'"), "&lt;b&gt;&amp;&quot;&#39;");
+        assert_eq!(md_cell("a|b\nc"), "a\\|b c");
+        let t = md_table(&["x", "y"], &[vec!["1".into(), "2".into()]]);
+        assert_eq!(t, "| x | y |\n|---|---|\n| 1 | 2 |\n");
+    }
+}

@@ -1,0 +1,737 @@
+//! Sweeps: episodes x backbones x configurations as durable jobs in the store, and the
+//! [`Worker`] that claims them, runs each through the runner (the loop, then the
+//! Evaluator), commits every cycle through a [`StoreSink`], and writes the one result
+//! row. Any number of workers, in any number of processes, share one sweep; a job
+//! whose worker died is claimed again when its lease expires and resumed from its
+//! last committed cycle.
+//!
+//! The loop sees none of this: it gets a [`CycleSink`] and, on resume, its own
+//! committed records back.
+
+use crate::agent::{AgentConfig, Services};
+use crate::record::{
+    AnchorRecord, CallRecord, CycleExtras, CycleRecord, CycleSink, DecisionRecord, EdgeRecord,
+};
+use crate::runner::{self, EpisodeResult};
+use navi_domain::Action;
+use navi_proto::v1::environment_client::EnvironmentClient;
+use navi_proto::v1::evaluator_client::EvaluatorClient;
+use navi_store::{
+    Claim, Completion, CycleDetail, CycleRow, EpisodeMetrics, JobSpec, Lease, Store, StoreError,
+    SweepId, SweepSpec,
+};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Duration;
+use tonic::transport::Channel;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("invalid sweep: {0}")]
+    Invalid(String),
+    #[error("stored cycle: {0}")]
+    Record(String),
+}
+
+/// One configuration of the loop: a label and the [`AgentConfig`] fields it sets.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Configuration {
+    pub label: String,
+    pub params: serde_json::Value,
+}
+
+impl Configuration {
+    /// The hop-budget ablation: `hops=N`.
+    pub fn hops(hops: u32) -> Configuration {
+        Configuration {
+            label: format!("hops={hops}"),
+            params: serde_json::json!({ "hops": hops }),
+        }
+    }
+
+    /// Sets one more loop parameter (and names it in the label).
+    pub fn with(mut self, key: &str, value: serde_json::Value) -> Configuration {
+        self.label = format!("{},{key}={value}", self.label);
+        if let Some(map) = self.params.as_object_mut() {
+            map.insert(key.to_string(), value);
+        }
+        self
+    }
+}
+
+/// The loop parameters of a job: the defaults, overridden by `params` (unknown keys
+/// are an error), with `backbone`.
+pub fn agent_config(backbone: &str, params: &serde_json::Value) -> Result<AgentConfig, SweepError> {
+    let mut base = serde_json::to_value(AgentConfig::default())
+        .map_err(|e| SweepError::Invalid(e.to_string()))?;
+    let (Some(map), Some(over)) = (base.as_object_mut(), params.as_object()) else {
+        return Err(SweepError::Invalid(format!(
+            "configuration must be an object, got {params}"
+        )));
+    };
+    for (k, v) in over {
+        if k == "backbone" || !map.contains_key(k) {
+            return Err(SweepError::Invalid(format!(
+                "unknown loop parameter {k:?} (known: {})",
+                map.keys()
+                    .filter(|k| *k != "backbone")
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+        map.insert(k.clone(), v.clone());
+    }
+    map.insert("backbone".into(), serde_json::json!(backbone));
+    serde_json::from_value(base).map_err(|e| SweepError::Invalid(format!("configuration: {e}")))
+}
+
+/// What a sweep is made of, before it is in the store.
+#[derive(Debug, Clone)]
+pub struct SweepPlan {
+    pub label: String,
+    pub split: String,
+    pub episode_ids: Vec<String>,
+    pub backbones: Vec<String>,
+    pub configurations: Vec<Configuration>,
+    /// What workers need to set their environment up (opaque to the queue).
+    pub setup: serde_json::Value,
+    pub max_attempts: u32,
+}
+
+impl SweepPlan {
+    /// One job per episode x backbone x configuration, each configuration checked.
+    pub fn spec(&self) -> Result<SweepSpec, SweepError> {
+        if self.episode_ids.is_empty()
+            || self.backbones.is_empty()
+            || self.configurations.is_empty()
+        {
+            return Err(SweepError::Invalid(
+                "a sweep needs episodes, backbones and configurations".into(),
+            ));
+        }
+        let mut jobs = Vec::new();
+        for backbone in &self.backbones {
+            for c in &self.configurations {
+                agent_config(backbone, &c.params)?;
+                for ep in &self.episode_ids {
+                    jobs.push(JobSpec {
+                        split: self.split.clone(),
+                        episode_id: ep.clone(),
+                        backbone: backbone.clone(),
+                        config_label: c.label.clone(),
+                        config: c.params.clone(),
+                    });
+                }
+            }
+        }
+        Ok(SweepSpec {
+            label: self.label.clone(),
+            config: self.setup.clone(),
+            max_attempts: self.max_attempts,
+            jobs,
+        })
+    }
+}
+
+/// A loop record as store rows.
+pub fn cycle_row(r: &CycleRecord, extras: &CycleExtras) -> CycleRow {
+    let actions = |a: &[Action]| a.iter().map(|a| a.as_str().to_string()).collect();
+    let mut visits: Vec<navi_store::VisitRow> = r
+        .anchors
+        .iter()
+        .map(|a| navi_store::VisitRow {
+            anchor_id: a.anchor_id.clone(),
+            kind: "anchor".into(),
+            views_jpeg: a.views_jpeg.clone(),
+        })
+        .collect();
+    visits.extend(extras.visits.iter().map(|v| navi_store::VisitRow {
+        anchor_id: v.anchor_id.clone(),
+        kind: v.association.clone(),
+        views_jpeg: v.views_jpeg.clone(),
+    }));
+    CycleRow {
+        cycle: r.cycle,
+        sub_goal_index: r.sub_goal_index,
+        actions: actions(&r.actions),
+        snapshot: r.snapshot.clone(),
+        sub_goals: extras
+            .sub_goals
+            .iter()
+            .map(|g| navi_store::SubGoalRow {
+                index: g.index,
+                text: g.text.clone(),
+                completion: g.completion.clone(),
+                terminal: g.terminal,
+            })
+            .collect(),
+        anchors: r
+            .anchors
+            .iter()
+            .map(|a| navi_store::AnchorRow {
+                anchor_id: a.anchor_id.clone(),
+                description: a.description.clone(),
+                descriptor: a.descriptor.clone(),
+            })
+            .collect(),
+        visits,
+        edges: r
+            .edges
+            .iter()
+            .map(|e| navi_store::EdgeRow {
+                from_anchor: e.from_anchor.clone(),
+                to_anchor: e.to_anchor.clone(),
+                actions: actions(&e.actions),
+                keyframes_jpeg: e.keyframes_jpeg.clone(),
+            })
+            .collect(),
+        decisions: r
+            .decisions
+            .iter()
+            .map(|d| navi_store::DecisionRow {
+                kind: d.kind.clone(),
+                outcome: d.outcome.clone(),
+                rationale: d.rationale.clone(),
+            })
+            .collect(),
+        calls: r
+            .calls
+            .iter()
+            .map(|c| navi_store::CallRow {
+                call: c.call.clone(),
+                backbone: c.backbone.clone(),
+                model: c.model.clone(),
+                prompt_version: c.prompt_version.clone(),
+                latency_ms: c.latency_ms,
+                input_tokens: c.input_tokens,
+                output_tokens: c.output_tokens,
+                cost_usd: c.cost_usd,
+                cache_hit: c.cache_hit,
+            })
+            .collect(),
+        timings: extras
+            .timings
+            .iter()
+            .map(|t| navi_store::TimingRow {
+                phase: t.phase.clone(),
+                wall_ms: t.wall_ms,
+                steps: t.steps,
+            })
+            .collect(),
+    }
+}
+
+fn action_of(s: &str) -> Result<Action, SweepError> {
+    Action::ALL
+        .into_iter()
+        .find(|a| a.as_str() == s)
+        .ok_or_else(|| SweepError::Record(format!("unknown action {s:?}")))
+}
+
+/// Store rows back as the loop's record (what a resume hands the loop). An anchor's
+/// views are the visit of kind `anchor` that created it.
+pub fn cycle_record(row: &CycleRow) -> Result<CycleRecord, SweepError> {
+    let actions = |a: &[String]| -> Result<Vec<Action>, SweepError> {
+        a.iter().map(|s| action_of(s)).collect()
+    };
+    Ok(CycleRecord {
+        cycle: row.cycle,
+        sub_goal_index: row.sub_goal_index,
+        actions: actions(&row.actions)?,
+        anchors: row
+            .anchors
+            .iter()
+            .map(|a| AnchorRecord {
+                anchor_id: a.anchor_id.clone(),
+                views_jpeg: row
+                    .visits
+                    .iter()
+                    .find(|v| v.kind == "anchor" && v.anchor_id == a.anchor_id)
+                    .map(|v| v.views_jpeg.clone())
+                    .unwrap_or_default(),
+                description: a.description.clone(),
+                descriptor: a.descriptor.clone(),
+            })
+            .collect(),
+        edges: row
+            .edges
+            .iter()
+            .map(|e| {
+                Ok(EdgeRecord {
+                    from_anchor: e.from_anchor.clone(),
+                    to_anchor: e.to_anchor.clone(),
+                    actions: actions(&e.actions)?,
+                    keyframes_jpeg: e.keyframes_jpeg.clone(),
+                })
+            })
+            .collect::<Result<_, SweepError>>()?,
+        decisions: row
+            .decisions
+            .iter()
+            .map(|d| DecisionRecord {
+                kind: d.kind.clone(),
+                outcome: d.outcome.clone(),
+                rationale: d.rationale.clone(),
+            })
+            .collect(),
+        calls: row
+            .calls
+            .iter()
+            .map(|c| CallRecord {
+                call: c.call.clone(),
+                backbone: c.backbone.clone(),
+                model: c.model.clone(),
+                prompt_version: c.prompt_version.clone(),
+                latency_ms: c.latency_ms,
+                input_tokens: c.input_tokens,
+                output_tokens: c.output_tokens,
+                cost_usd: c.cost_usd,
+                cache_hit: c.cache_hit,
+            })
+            .collect(),
+        snapshot: row.snapshot.clone(),
+    })
+}
+
+/// Commits each cycle of one job in one store transaction, under the job's lease.
+pub struct StoreSink {
+    store: Arc<dyn Store>,
+    lease: Lease,
+}
+
+impl StoreSink {
+    pub fn new(store: Arc<dyn Store>, lease: Lease) -> StoreSink {
+        StoreSink { store, lease }
+    }
+}
+
+#[tonic::async_trait]
+impl CycleSink for StoreSink {
+    async fn commit(&mut self, record: &CycleRecord) -> Result<(), String> {
+        self.commit_with(record, &CycleExtras::default()).await
+    }
+
+    async fn commit_with(
+        &mut self,
+        record: &CycleRecord,
+        extras: &CycleExtras,
+    ) -> Result<(), String> {
+        self.store
+            .commit_cycle(&self.lease, &cycle_row(record, extras))
+            .await
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// The store's result row of a scored episode.
+pub fn metrics_of(r: &EpisodeResult) -> EpisodeMetrics {
+    EpisodeMetrics {
+        success: r.success,
+        oracle_success: r.oracle_success,
+        ne_m: r.ne_m,
+        spl: r.spl,
+        ndtw: r.ndtw,
+        path_length_m: r.path_length_m,
+        actions: r.actions,
+        wall_time_s: r.wall_time_s,
+        vlm_calls: r.outcome.vlm_calls,
+        cost_usd: r.outcome.cost_usd,
+        outcome: serde_json::to_value(&r.outcome).unwrap_or(serde_json::Value::Null),
+        error: r.error.clone(),
+    }
+}
+
+/// How a worker runs.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// Unique per worker; recorded with each claim and result.
+    pub worker_id: String,
+    pub sweep: SweepId,
+    /// Episodes this worker runs at once.
+    pub concurrency: usize,
+    /// How long a claim holds without a heartbeat.
+    pub lease: Duration,
+    /// Heartbeat period; well under `lease`.
+    pub heartbeat: Duration,
+    /// How long to wait before looking again when nothing is claimable but other
+    /// workers still hold jobs.
+    pub idle_poll: Duration,
+}
+
+impl WorkerConfig {
+    pub fn new(worker_id: impl Into<String>, sweep: SweepId) -> WorkerConfig {
+        WorkerConfig {
+            worker_id: worker_id.into(),
+            sweep,
+            concurrency: 2,
+            lease: Duration::from_secs(30),
+            heartbeat: Duration::from_secs(10),
+            idle_poll: Duration::from_millis(500),
+        }
+    }
+
+    /// Checks the bounds (also done by [`Worker::new`]).
+    pub fn check(&self) -> Result<(), SweepError> {
+        if !(1..=64).contains(&self.concurrency) {
+            return Err(SweepError::Invalid(format!(
+                "worker concurrency must be 1..=64, got {}",
+                self.concurrency
+            )));
+        }
+        if self.heartbeat.is_zero() || self.heartbeat * 2 > self.lease {
+            return Err(SweepError::Invalid(format!(
+                "the heartbeat ({:?}) must be at most half the lease ({:?})",
+                self.heartbeat, self.lease
+            )));
+        }
+        if self.worker_id.is_empty() || self.worker_id.len() > 128 {
+            return Err(SweepError::Invalid(
+                "worker id must be 1..=128 bytes".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What a worker did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct WorkerReport {
+    pub worker_id: String,
+    pub claimed: u32,
+    /// Result rows this worker wrote.
+    pub completed: u32,
+    /// Of those claimed, how many resumed committed cycles of an earlier attempt.
+    pub resumed: u32,
+    /// Finished, but another worker had written the result first.
+    pub already_recorded: u32,
+    /// Lost the lease while running (another worker took the job over).
+    pub lost: u32,
+    /// Handed back to the queue (a failure of this worker, or shutdown).
+    pub released: u32,
+}
+
+enum JobEnd {
+    Completed { resumed: bool },
+    AlreadyRecorded,
+    Lost,
+    Released,
+}
+
+/// Claims jobs of one sweep and runs them until the sweep is finished.
+#[derive(Clone)]
+pub struct Worker {
+    store: Arc<dyn Store>,
+    env: EnvironmentClient<Channel>,
+    eval: EvaluatorClient<Channel>,
+    services: Services,
+    cfg: WorkerConfig,
+}
+
+impl Worker {
+    pub fn new(
+        store: Arc<dyn Store>,
+        env: EnvironmentClient<Channel>,
+        eval: EvaluatorClient<Channel>,
+        services: Services,
+        cfg: WorkerConfig,
+    ) -> Result<Worker, SweepError> {
+        cfg.check()?;
+        Ok(Worker {
+            store,
+            env,
+            eval,
+            services,
+            cfg,
+        })
+    }
+
+    /// Runs until no job of the sweep is queued or running, or `shutdown` resolves
+    /// (the jobs in flight are then handed back to the queue).
+    pub async fn run(
+        &self,
+        shutdown: impl std::future::Future<Output = ()>,
+    ) -> Result<WorkerReport, SweepError> {
+        let mut report = WorkerReport {
+            worker_id: self.cfg.worker_id.clone(),
+            ..WorkerReport::default()
+        };
+        let mut tasks = tokio::task::JoinSet::new();
+        let mut leases: HashMap<tokio::task::Id, Lease> = HashMap::new();
+        tokio::pin!(shutdown);
+        loop {
+            // Fill the free slots.
+            while tasks.len() < self.cfg.concurrency {
+                let Some(claim) = self
+                    .store
+                    .claim(self.cfg.sweep, &self.cfg.worker_id, self.cfg.lease)
+                    .await?
+                else {
+                    break;
+                };
+                report.claimed += 1;
+                tracing::info!(
+                    worker = %self.cfg.worker_id,
+                    job_id = claim.job.id,
+                    episode_id = %claim.job.spec.episode_id,
+                    attempt = claim.lease.attempt,
+                    "claimed"
+                );
+                let lease = claim.lease.clone();
+                let handle = tasks.spawn(self.clone().run_job(claim));
+                leases.insert(handle.id(), lease);
+            }
+            if tasks.is_empty() && self.store.progress(self.cfg.sweep).await?.finished() {
+                return Ok(report);
+            }
+            tokio::select! {
+                Some(done) = tasks.join_next_with_id() => {
+                    match done {
+                        Ok((id, end)) => {
+                            leases.remove(&id);
+                            match end {
+                                JobEnd::Completed { resumed } => {
+                                    report.completed += 1;
+                                    report.resumed += u32::from(resumed);
+                                }
+                                JobEnd::AlreadyRecorded => report.already_recorded += 1,
+                                JobEnd::Lost => report.lost += 1,
+                                JobEnd::Released => report.released += 1,
+                            }
+                        }
+                        Err(e) => {
+                            // A panicking job: give it back so that it is retried.
+                            if let Some(lease) = leases.remove(&e.id()) {
+                                tracing::error!(job_id = lease.job_id, error = %e, "job task failed");
+                                if let Err(e) = self.store.release(&lease, &format!("worker task failed: {e}")).await {
+                                    tracing::warn!(job_id = lease.job_id, error = %e, "release failed");
+                                }
+                                report.released += 1;
+                            }
+                        }
+                    }
+                }
+                () = tokio::time::sleep(self.cfg.idle_poll), if tasks.len() < self.cfg.concurrency => {}
+                () = &mut shutdown => {
+                    tasks.abort_all();
+                    while tasks.join_next().await.is_some() {}
+                    for lease in leases.values() {
+                        match self.store.release(lease, "worker shut down").await {
+                            Ok(_) => report.released += 1,
+                            Err(e) => tracing::warn!(job_id = lease.job_id, error = %e, "release failed"),
+                        }
+                    }
+                    return Ok(report);
+                }
+            }
+        }
+    }
+
+    /// One job: heartbeats on an interval while the episode runs; the episode is
+    /// abandoned the moment the lease is lost.
+    async fn run_job(self, claim: Claim) -> JobEnd {
+        let lease = claim.lease.clone();
+        let store = self.store.clone();
+        let (every, extend) = (self.cfg.heartbeat, self.cfg.lease);
+        let heartbeat = async {
+            let mut tick = tokio::time::interval(every);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                match store.heartbeat(&lease, extend).await {
+                    Ok(()) => {}
+                    Err(e) if e.is_lease_lost() => return,
+                    Err(e) => tracing::warn!(job_id = lease.job_id, error = %e, "heartbeat failed"),
+                }
+            }
+        };
+        tokio::select! {
+            end = self.execute(claim) => end,
+            () = heartbeat => {
+                tracing::warn!(job_id = lease.job_id, "lease lost: abandoning the episode");
+                JobEnd::Lost
+            }
+        }
+    }
+
+    async fn execute(&self, claim: Claim) -> JobEnd {
+        let lease = claim.lease.clone();
+        match self.execute_inner(claim).await {
+            Ok(end) => end,
+            Err(e) if matches!(&e, SweepError::Store(s) if s.is_lease_lost()) => JobEnd::Lost,
+            Err(e) => {
+                tracing::warn!(job_id = lease.job_id, error = %e, "job failed; handing it back");
+                match self.store.release(&lease, &e.to_string()).await {
+                    Ok(_) => JobEnd::Released,
+                    Err(e) if e.is_lease_lost() => JobEnd::Lost,
+                    Err(e) => {
+                        tracing::warn!(job_id = lease.job_id, error = %e, "release failed");
+                        JobEnd::Released
+                    }
+                }
+            }
+        }
+    }
+
+    async fn execute_inner(&self, claim: Claim) -> Result<JobEnd, SweepError> {
+        let job = &claim.job;
+        let cfg = agent_config(&job.spec.backbone, &job.spec.config)?;
+        let mut resume = Vec::new();
+        if claim.lease.attempt > 1 {
+            let rows = self.store.cycles(job.id, CycleDetail::Full).await?;
+            if runner::LOOP_RESUMES {
+                resume = rows
+                    .iter()
+                    .map(cycle_record)
+                    .collect::<Result<Vec<_>, _>>()?;
+            } else if !rows.is_empty() {
+                self.store.discard_cycles(&claim.lease, 0).await?;
+            }
+        }
+        let resumed = !resume.is_empty();
+        let mut sink = StoreSink::new(self.store.clone(), claim.lease.clone());
+        let run = runner::run_one_recorded(
+            self.env.clone(),
+            self.eval.clone(),
+            self.services.clone(),
+            &job.spec.split,
+            &job.spec.episode_id,
+            &cfg,
+            &mut sink,
+            &resume,
+        )
+        .await;
+        let metrics = metrics_of(&run.result);
+        Ok(
+            match self
+                .store
+                .complete(&claim.lease, &metrics, run.trajectory.as_ref())
+                .await?
+            {
+                Completion::Recorded => {
+                    tracing::info!(
+                        worker = %self.cfg.worker_id,
+                        job_id = job.id,
+                        success = run.result.success,
+                        error = run.result.error.as_deref().unwrap_or(""),
+                        "completed"
+                    );
+                    JobEnd::Completed { resumed }
+                }
+                Completion::AlreadyRecorded => JobEnd::AlreadyRecorded,
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn configurations_override_known_loop_parameters_only() {
+        let c = Configuration::hops(2).with("max_cycles", serde_json::json!(5));
+        assert_eq!(c.label, "hops=2,max_cycles=5");
+        let cfg = agent_config("emulator", &c.params).expect("config");
+        assert_eq!(
+            (cfg.backbone.as_str(), cfg.hops, cfg.max_cycles),
+            ("emulator", 2, 5)
+        );
+        assert_eq!(
+            cfg.segment_max_steps,
+            AgentConfig::default().segment_max_steps
+        );
+        for bad in [
+            serde_json::json!({ "hopz": 1 }),
+            serde_json::json!({ "backbone": "x" }),
+            serde_json::json!({ "hops": "one" }),
+            serde_json::json!([1]),
+        ] {
+            assert!(agent_config("b", &bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_plan_is_episodes_by_backbones_by_configurations() {
+        let plan = SweepPlan {
+            label: "t".into(),
+            split: "val_unseen".into(),
+            episode_ids: vec!["0".into(), "1".into(), "2".into()],
+            backbones: vec!["a".into(), "b".into()],
+            configurations: (0..4).map(Configuration::hops).collect(),
+            setup: serde_json::json!({}),
+            max_attempts: 3,
+        };
+        let spec = plan.spec().expect("spec");
+        assert_eq!(spec.jobs.len(), 3 * 2 * 4);
+        let distinct: std::collections::HashSet<_> = spec
+            .jobs
+            .iter()
+            .map(|j| (&j.episode_id, &j.backbone, &j.config_label))
+            .collect();
+        assert_eq!(distinct.len(), spec.jobs.len());
+        let mut bad = plan.clone();
+        bad.configurations = vec![Configuration {
+            label: "x".into(),
+            params: serde_json::json!({ "nope": 1 }),
+        }];
+        assert!(bad.spec().is_err());
+    }
+
+    #[test]
+    fn records_survive_the_trip_through_store_rows() {
+        let jpeg = vec![0xFF, 0xD8, 1, 0xFF, 0xD9];
+        let rec = CycleRecord {
+            cycle: 3,
+            sub_goal_index: 1,
+            actions: vec![Action::TurnLeft, Action::MoveForward, Action::Stop],
+            anchors: vec![AnchorRecord {
+                anchor_id: "a1".into(),
+                views_jpeg: vec![jpeg.clone(); 6],
+                description: "kitchen".into(),
+                descriptor: vec![1, 2, 3],
+            }],
+            edges: vec![EdgeRecord {
+                from_anchor: "a0".into(),
+                to_anchor: "a1".into(),
+                actions: vec![Action::MoveForward; 4],
+                keyframes_jpeg: vec![jpeg.clone()],
+            }],
+            decisions: vec![DecisionRecord {
+                kind: "verify".into(),
+                outcome: "commit".into(),
+                rationale: "r".into(),
+            }],
+            calls: vec![],
+            snapshot: serde_json::json!({ "g": 1 }),
+        };
+        let extras = CycleExtras {
+            visits: vec![crate::record::VisitRecord {
+                anchor_id: "a0".into(),
+                association: "same".into(),
+                views_jpeg: vec![jpeg],
+            }],
+            ..CycleExtras::default()
+        };
+        let row = cycle_row(&rec, &extras);
+        assert_eq!(row.actions, ["turn_left", "move_forward", "stop"]);
+        assert_eq!(
+            row.visits
+                .iter()
+                .map(|v| v.kind.as_str())
+                .collect::<Vec<_>>(),
+            ["anchor", "same"]
+        );
+        let back = cycle_record(&row).expect("back");
+        assert_eq!(
+            serde_json::to_value(&back).expect("json"),
+            serde_json::to_value(&rec).expect("json")
+        );
+        let mut bad = row;
+        bad.actions.push("jump".into());
+        assert!(cycle_record(&bad).is_err());
+    }
+}
