@@ -119,9 +119,41 @@ impl Cluster {
             }};
         }
 
+        let mut percfg = navi_perception::PerceptionConfig::default();
+        let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
+            .join(navi_perception::navi_seg::CARD_FILE)
+            .exists();
+        if has_model {
+            let (l, a) = listener().await?;
+            addrs.push(("perception", a));
+            percfg.server.max_message_bytes = MAX_MSG;
+            spawn!("perception", |stop| navi_perception::run(percfg, l, stop));
+        } else {
+            tracing::warn!(
+                model_dir = %percfg.model_dir.display(),
+                "no navi-seg model: perception not started"
+            );
+        }
+
+        // navi-rules (in the emulator and in the reasoning service) asks perception
+        // for detections and scene labels; without the model it ranks by direction.
+        let perception_url = addrs
+            .iter()
+            .find(|(n, _)| *n == "perception")
+            .map(|(_, a)| format!("http://{a}"));
+        let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match &perception_url {
+            Some(url) => std::sync::Arc::new(navi_reasoning::perception::PerceptionEvidence::new(
+                navi_service::runner::endpoint(url)?.connect_lazy(),
+                "",
+                MAX_MSG,
+            )),
+            None => std::sync::Arc::new(navi_reasoning::rules::NoEvidence),
+        };
         let (l, a) = listener().await?;
         addrs.push(("vlm-emulator", a));
-        let emu = navi_reasoning::emulator::Emulator::new(opts.emulator.clone());
+        let emu_addr = a;
+        let emu =
+            navi_reasoning::emulator::Emulator::with_evidence(opts.emulator.clone(), evidence);
         spawn!("vlm-emulator", |stop| navi_reasoning::emulator::serve(
             emu, l, stop
         ));
@@ -132,13 +164,13 @@ impl Cluster {
         sim.server.max_message_bytes = MAX_MSG;
         spawn!("sim", |stop| navi_sim::run(sim, l, stop));
 
-        let emu_addr = addrs[0].1;
         let (l, a) = listener().await?;
         addrs.push(("reasoning", a));
         let mut rcfg = navi_reasoning::ReasoningConfig::ephemeral();
         rcfg.server.max_message_bytes = MAX_MSG;
         rcfg.redis_url = opts.redis_url.clone();
         rcfg.cache_enabled = opts.redis_url.is_some();
+        rcfg.perception_url = perception_url.clone();
         rcfg.backbones.push(navi_reasoning::BackboneConfig::openai(
             "emulator",
             &format!("http://{emu_addr}/v1"),
@@ -158,22 +190,6 @@ impl Cluster {
         pcfg.server.max_message_bytes = MAX_MSG;
         pcfg.redis_url = opts.redis_url.clone();
         spawn!("place", |stop| navi_place::run(pcfg, l, stop));
-
-        let mut percfg = navi_perception::PerceptionConfig::default();
-        let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
-            .join(navi_perception::navi_seg::CARD_FILE)
-            .exists();
-        if has_model {
-            let (l, a) = listener().await?;
-            addrs.push(("perception", a));
-            percfg.server.max_message_bytes = MAX_MSG;
-            spawn!("perception", |stop| navi_perception::run(percfg, l, stop));
-        } else {
-            tracing::warn!(
-                model_dir = %percfg.model_dir.display(),
-                "no navi-seg model: perception not started"
-            );
-        }
 
         let find = |name: &str| {
             addrs

@@ -251,6 +251,9 @@ struct AgentArgs {
     report_dir: std::path::PathBuf,
     #[arg(long)]
     json: bool,
+    /// Refine each pick over -30/0/+30 views, which also gives the target point.
+    #[arg(long)]
+    refine: bool,
 }
 
 /// What `navi demo` and `navi run` share.
@@ -277,6 +280,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
                 concurrency,
                 report_dir,
                 json,
+                refine,
             },
     } = args;
     let split: &str = match (&dataset, &remote_split) {
@@ -332,6 +336,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     let cfg = navi_orchestrator::AgentConfig {
         backbone,
         hops,
+        refine,
         ..navi_orchestrator::AgentConfig::default()
     };
     let results = navi_orchestrator::runner::run_many(

@@ -56,7 +56,10 @@ async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
     assert!(err.to_string().contains("worker died"), "{err}");
     assert_eq!(dying.kept.len(), 3);
     assert_eq!(dying.kept[0].cycle, 0);
-    assert!(!dying.kept[0].anchors.is_empty(), "the start place is recorded");
+    assert!(
+        !dying.kept[0].anchors.is_empty(),
+        "the start place is recorded"
+    );
     assert!(
         !dying.kept[0].anchors[0].descriptor.is_empty()
             && dying.kept[0].anchors[0].views_jpeg.len() == 6

@@ -34,10 +34,7 @@ fn navi(args: &[&str]) -> Command {
 }
 
 fn log_file(name: &str) -> (PathBuf, std::fs::File) {
-    let p = std::env::temp_dir().join(format!(
-        "navi-sweep-kill-{}-{name}.log",
-        std::process::id()
-    ));
+    let p = std::env::temp_dir().join(format!("navi-sweep-kill-{}-{name}.log", std::process::id()));
     let f = std::fs::File::create(&p).expect("log file");
     (p, f)
 }
@@ -169,7 +166,12 @@ async fn a_killed_workers_jobs_are_resumed_by_another_and_each_has_one_result() 
     let all: HashSet<i64> = jobs.iter().map(|j| j.id).collect();
     assert_eq!(with_result, all);
     for r in &results {
-        assert!(r.metrics.error.is_none(), "job {}: {:?}", r.job.id, r.metrics.error);
+        assert!(
+            r.metrics.error.is_none(),
+            "job {}: {:?}",
+            r.job.id,
+            r.metrics.error
+        );
         assert!(r.metrics.actions > 0, "the evaluator saw the episode move");
     }
     // The killed worker's job: claimed again by B, resumed from A's cycles.

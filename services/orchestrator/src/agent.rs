@@ -8,12 +8,12 @@ use crate::record::{
     AnchorRecord, CallRecord, CycleExtras, CycleRecord, CycleSink, DecisionRecord, EdgeRecord,
     NoSink, SubGoalRecord, TimingRecord,
 };
-use std::time::Instant;
 use navi_domain::{Action, AnchorId};
 use navi_proto::v1;
 use navi_proto::v1::local_nav_client::LocalNavClient;
 use navi_proto::v1::place_client::PlaceClient;
 use navi_proto::v1::reasoning_client::ReasoningClient;
+use std::time::Instant;
 use tonic::transport::Channel;
 
 #[derive(Debug, thiserror::Error)]
@@ -56,7 +56,9 @@ pub struct AgentConfig {
     /// Upper bound on select-move-verify cycles.
     pub max_cycles: u32,
     /// Refine each pick over views at -30/0/+30 degrees (the refinement call, which
-    /// also gives the target point); off, the point is straight ahead.
+    /// also gives the target point); off, the point is straight ahead. Off by default:
+    /// measured on the demo, refined points made local navigation lose its track
+    /// (OSR 0 % against 20 % without; docs/benchmarks.md).
     pub refine: bool,
 }
 
@@ -68,7 +70,7 @@ impl Default for AgentConfig {
             segment_max_steps: 40,
             target_row_fraction: 0.62,
             max_cycles: 40,
-            refine: true,
+            refine: false,
         }
     }
 }
@@ -466,7 +468,13 @@ impl Memory {
         (id, kind)
     }
 
-    fn edge(&mut self, from: &AnchorId, to: &AnchorId, actions: Vec<Action>, keyframes: Vec<v1::Image>) {
+    fn edge(
+        &mut self,
+        from: &AnchorId,
+        to: &AnchorId,
+        actions: Vec<Action>,
+        keyframes: Vec<v1::Image>,
+    ) {
         self.log.edges.push(EdgeRecord {
             from_anchor: from.0.clone(),
             to_anchor: to.0.clone(),
@@ -574,7 +582,11 @@ async fn refine_target(
     log.call(out, "refine", &r.call);
     let best = r.best_index.min(2) as i32;
     turn(body, heading, centre + [-side, 0, side][best as usize]).await?;
-    log.decide("refine", format!("offset {}", [-side, 0, side][best as usize]), r.reason);
+    log.decide(
+        "refine",
+        format!("offset {}", [-side, 0, side][best as usize]),
+        r.reason,
+    );
     Ok(r.target_point)
 }
 
@@ -597,8 +609,10 @@ async fn restore(
     let mut graph = AnchorGraph::default();
     for r in records {
         for a in &r.anchors {
-            let canonical = <v1::VisitDescriptor as prost::Message>::decode(a.descriptor.as_slice())
-                .map_err(|e| AgentError::Protocol(format!("resume: anchor {}: {e}", a.anchor_id)))?;
+            let canonical = <v1::VisitDescriptor as prost::Message>::decode(
+                a.descriptor.as_slice(),
+            )
+            .map_err(|e| AgentError::Protocol(format!("resume: anchor {}: {e}", a.anchor_id)))?;
             graph.insert_anchor(AnchorId(a.anchor_id.clone()), canonical);
         }
         for e in &r.edges {
@@ -685,7 +699,11 @@ pub async fn run_episode_with(
                 index: g.index,
                 text: g.text.clone(),
                 completion: v1::CompletionType::try_from(g.completion)
-                    .map(|c| c.as_str_name().trim_start_matches("COMPLETION_TYPE_").to_lowercase())
+                    .map(|c| {
+                        c.as_str_name()
+                            .trim_start_matches("COMPLETION_TYPE_")
+                            .to_lowercase()
+                    })
                     .unwrap_or_default(),
                 terminal: g.terminal,
             })
@@ -705,9 +723,15 @@ pub async fn run_episode_with(
         hops_used = 0u32;
         history = Vec::new();
         cycle = 0u32;
-        mem.log.decide("start", format!("{} sub-goals", sub_goals.len()), "decomposed");
-        commit_cycle(sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out)
-            .await?;
+        mem.log.decide(
+            "start",
+            format!("{} sub-goals", sub_goals.len()),
+            "decomposed",
+        );
+        commit_cycle(
+            sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out,
+        )
+        .await?;
     } else {
         let snap;
         (mem, snap) = restore(body, resume).await?;
@@ -737,7 +761,14 @@ pub async fn run_episode_with(
         let sub_goal = &sub_goals[g];
         // SelectTarget over this stop's scan, excluding directions rejected here.
         let t = Instant::now();
-        let excluded = mem.graph.rejected(&here, sub_goal.index);
+        let mut excluded = mem.graph.rejected(&here, sub_goal.index);
+        if excluded.len() >= current_scan.views.len() {
+            // Every direction failed here: forget them and try again rather than stop.
+            mem.graph.clear_rejected(&here, sub_goal.index);
+            mem.log
+                .decide("select", "reset", "every view was rejected here");
+            excluded.clear();
+        }
         let ranked = services
             .reasoning
             .rank_views(v1::RankViewsRequest {
@@ -762,8 +793,17 @@ pub async fn run_episode_with(
             pick.map(|r| r.reason.clone()).unwrap_or_default(),
         );
         let point = if cfg.refine {
-            refine_target(body, services, cfg, &mut heading, sub_goal, view, &mut mem.log, &mut out)
-                .await?
+            refine_target(
+                body,
+                services,
+                cfg,
+                &mut heading,
+                sub_goal,
+                view,
+                &mut mem.log,
+                &mut out,
+            )
+            .await?
         } else {
             turn(body, &mut heading, view as i32 * steps_per_view).await?;
             None
@@ -800,8 +840,10 @@ pub async fn run_episode_with(
                 here = to;
                 mem.log.time("anchor", t, 0);
             }
-            commit_cycle(sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out)
-                .await?;
+            commit_cycle(
+                sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out,
+            )
+            .await?;
             continue;
         }
         // BuildVisit + Associate on the next stop's scan (reused for the next target).
@@ -810,7 +852,8 @@ pub async fn run_episode_with(
         current_scan = scan(body, &mut heading).await?;
         let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
         let (to, kind) = mem.place(&assoc, v, &current_scan);
-        mem.log.decide("associate", format!("{kind:?}"), to.0.clone());
+        mem.log
+            .decide("associate", format!("{kind:?}"), to.0.clone());
         mem.edge(&from, &to, actions.clone(), keyframes);
         here = to;
         mem.log.time("anchor", t, 0);
@@ -838,8 +881,11 @@ pub async fn run_episode_with(
             sub_goal.index, kind, verdict.rationale
         );
         tracing::debug!(decision = %line, "cycle");
-        mem.log
-            .decide("verify", format!("{v:?}").to_lowercase(), verdict.rationale.clone());
+        mem.log.decide(
+            "verify",
+            format!("{v:?}").to_lowercase(),
+            verdict.rationale.clone(),
+        );
         out.decisions.push(line.clone());
         history.push(line);
         if history.len() > 8 {
@@ -853,7 +899,8 @@ pub async fn run_episode_with(
                 if sub_goal.terminal {
                     body.act(Action::Stop).await?;
                     out.stop_called = true;
-                    mem.log.decide("stop", "stop", "the terminal sub-goal committed");
+                    mem.log
+                        .decide("stop", "stop", "the terminal sub-goal committed");
                     stop = true;
                 } else {
                     g += 1;
@@ -865,7 +912,8 @@ pub async fn run_episode_with(
                 if hops_used < cfg.hops {
                     // Explore onward from here within the budget.
                     hops_used += 1;
-                    mem.log.decide("explore", format!("hop {hops_used}"), "within the budget");
+                    mem.log
+                        .decide("explore", format!("hop {hops_used}"), "within the budget");
                 } else if cfg.hops > 0 {
                     // Backtrack: undo the segment open-loop (turn around, replay the
                     // actions mirrored), then accept the return only on SAME with the
@@ -905,8 +953,10 @@ pub async fn run_episode_with(
                 }
             }
         }
-        commit_cycle(sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out)
-            .await?;
+        commit_cycle(
+            sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out,
+        )
+        .await?;
         if stop {
             break;
         }

@@ -70,6 +70,12 @@ impl AnchorGraph {
         }
     }
 
+    pub fn clear_rejected(&mut self, anchor: &AnchorId, sub_goal: u32) {
+        if let Some(a) = self.anchor_mut(anchor) {
+            a.rejected.remove(&sub_goal);
+        }
+    }
+
     pub fn rejected(&self, anchor: &AnchorId, sub_goal: u32) -> Vec<u32> {
         let mut v: Vec<u32> = self
             .anchor(anchor)

@@ -448,14 +448,14 @@ impl NaviSeg {
         let classes = self.card.classes.len();
         let rooms = self.card.room_types.len();
         let plane = raw.seg_h * raw.seg_w;
-        let seg = raw.seg;
+        let mut seg = raw.seg;
         images
             .iter()
             .enumerate()
             .map(|(b, img)| {
-                let scores = &seg[b * classes * plane..(b + 1) * classes * plane];
+                let scores = &mut seg[b * classes * plane..(b + 1) * classes * plane];
                 SegOutput {
-                    labels: LabelMap::from_logits(
+                    labels: LabelMap::from_logits_in_place(
                         scores, classes, raw.seg_h, raw.seg_w, img.width, img.height,
                     ),
                     room_probs: softmax(&raw.room[b * rooms..(b + 1) * rooms]),

@@ -8,41 +8,61 @@ use opencv::core::{CV_32S, Mat, MatTraitConst, MatTraitConstManual};
 use opencv::imgproc;
 
 /// In-place softmax over `classes` planes of `plane` values each (`[C, H*W]`).
+/// Pixels go in tiles small enough to stay in cache across the three passes, and
+/// every inner loop runs over contiguous pixels of one plane (so it vectorises).
 pub fn softmax_planes(scores: &mut [f32], classes: usize, plane: usize) {
-    for p in 0..plane {
-        let mut max = f32::NEG_INFINITY;
+    const TILE: usize = 256;
+    let mut max = [0f32; TILE];
+    let mut sum = [0f32; TILE];
+    let mut start = 0;
+    while start < plane {
+        let n = TILE.min(plane - start);
+        let (max, sum) = (&mut max[..n], &mut sum[..n]);
+        max.fill(f32::NEG_INFINITY);
+        sum.fill(0.0);
         for c in 0..classes {
-            max = max.max(scores[c * plane + p]);
+            let row = &scores[c * plane + start..][..n];
+            for (m, v) in max.iter_mut().zip(row) {
+                *m = m.max(*v);
+            }
         }
-        let mut sum = 0.0f32;
         for c in 0..classes {
-            let e = (scores[c * plane + p] - max).exp();
-            scores[c * plane + p] = e;
-            sum += e;
+            let row = &mut scores[c * plane + start..][..n];
+            for ((v, m), s) in row.iter_mut().zip(max.iter()).zip(sum.iter_mut()) {
+                *v = exp_nonpositive(*v - m);
+                *s += *v;
+            }
         }
-        let inv = 1.0 / sum;
+        sum.iter_mut().for_each(|s| *s = 1.0 / *s);
         for c in 0..classes {
-            scores[c * plane + p] *= inv;
+            let row = &mut scores[c * plane + start..][..n];
+            for (v, s) in row.iter_mut().zip(sum.iter()) {
+                *v *= s;
+            }
         }
+        start += n;
     }
 }
 
 /// `e^x` for `x <= 0` (softmax after subtracting the maximum), to about 1e-5
-/// relative: 2^(x log2 e) split into an integer power (built in the exponent bits)
-/// and a degree-6 polynomial for the fraction. Branch-free, so the per-pixel loop
-/// vectorises; libm's `expf` was most of the post-processing time.
+/// relative: 2^(x log2 e) split into an integer power, built in the exponent bits,
+/// and a degree-6 polynomial for the fraction in [-1/2, 1/2]. The integer comes from
+/// the 1.5 * 2^23 rounding trick rather than a float-to-int cast, so the loops that
+/// call it vectorise; libm's `expf` was most of the post-processing time.
 #[inline]
 fn exp_nonpositive(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23
     let t = (x * std::f32::consts::LOG2_E).max(-126.0);
-    let n = t.floor();
-    let f = t - n; // [0, 1)
-    // 2^f on [0, 1): Taylor-like minimax coefficients of e^(f ln 2).
+    let r = t + ROUND;
+    let n = r - ROUND; // round(t)
+    let f = t - n; // [-0.5, 0.5]
+    let ni = r.to_bits() as i32 - ROUND.to_bits() as i32;
     let p = 1.0
-        + f * (0.693_147_2
+        + f * (std::f32::consts::LN_2
             + f * (0.240_226_5
                 + f * (0.055_504_11
                     + f * (0.009_618_129 + f * (0.001_333_355_8 + f * 0.000_154_035_3)))));
-    f32::from_bits((((n as i32) + 127) as u32) << 23) * p
+    f32::from_bits(((ni + 127) as u32) << 23) * p
 }
 
 /// Softmax of one vector.
@@ -51,17 +71,6 @@ pub fn softmax(v: &[f32]) -> Vec<f32> {
     let e: Vec<f32> = v.iter().map(|x| (x - max).exp()).collect();
     let sum: f32 = e.iter().sum();
     e.iter().map(|x| x / sum).collect()
-}
-
-/// `[C, P]` planar to `[P, C]` interleaved.
-fn interleave(planar: &[f32], classes: usize, plane: usize) -> Vec<f32> {
-    let mut out = vec![0f32; plane * classes];
-    for c in 0..classes {
-        for (p, v) in planar[c * plane..(c + 1) * plane].iter().enumerate() {
-            out[p * classes + c] = *v;
-        }
-    }
-    out
 }
 
 /// The winning class of every pixel of the request image and its probability.
@@ -99,23 +108,30 @@ impl LabelMap {
         out_w: u32,
         out_h: u32,
     ) -> LabelMap {
-        let mut inter = interleave(logits, classes, h * w);
-        for px in inter.chunks_exact_mut(classes) {
-            let max = px.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0.0;
-            for v in px.iter_mut() {
-                *v = exp_nonpositive(*v - max);
-                sum += *v;
-            }
-            let inv = 1.0 / sum;
-            px.iter_mut().for_each(|v| *v *= inv);
-        }
-        Self::upsample(&inter, classes, h, w, out_w, out_h)
+        let mut probs = logits.to_vec();
+        Self::from_logits_in_place(&mut probs, classes, h, w, out_w, out_h)
+    }
+
+    /// [`LabelMap::from_logits`], overwriting `logits` with the probabilities.
+    pub fn from_logits_in_place(
+        logits: &mut [f32],
+        classes: usize,
+        h: usize,
+        w: usize,
+        out_w: u32,
+        out_h: u32,
+    ) -> LabelMap {
+        softmax_planes(logits, classes, h * w);
+        Self::from_probs(logits, classes, h, w, out_w, out_h)
     }
 
     /// From class probabilities `probs` (`[C, h, w]`, planar) at the model's
-    /// resolution, upsampled bilinearly (half-pixel centres) to `out_w` x `out_h`.
-    /// `classes` must be at most 256.
+    /// resolution, upsampled bilinearly (half-pixel centres) to `out_w` x `out_h`,
+    /// then the argmax. `classes` must be at most 256.
+    ///
+    /// Where the four source pixels of an output pixel share their winning class, a
+    /// blend with non-negative weights keeps it winning, so only its probability is
+    /// blended; the full class vector is blended only along class boundaries.
     pub fn from_probs(
         probs: &[f32],
         classes: usize,
@@ -124,56 +140,49 @@ impl LabelMap {
         out_w: u32,
         out_h: u32,
     ) -> LabelMap {
-        Self::upsample(
-            &interleave(probs, classes, h * w),
-            classes,
-            h,
-            w,
-            out_w,
-            out_h,
-        )
-    }
-
-    /// Separable bilinear upsampling of interleaved (`[h, w, C]`) probabilities, then
-    /// the argmax: per output row the two source rows are blended once, then each
-    /// pixel blends two class vectors.
-    fn upsample(
-        inter: &[f32],
-        classes: usize,
-        h: usize,
-        w: usize,
-        out_w: u32,
-        out_h: u32,
-    ) -> LabelMap {
+        let plane = h * w;
+        let mut best = vec![0u8; plane];
+        let mut best_p = vec![f32::NEG_INFINITY; plane];
+        for c in 0..classes {
+            let pl = &probs[c * plane..(c + 1) * plane];
+            for ((b, bp), v) in best.iter_mut().zip(best_p.iter_mut()).zip(pl) {
+                if *v > *bp {
+                    *bp = *v;
+                    *b = c as u8;
+                }
+            }
+        }
         let (ow, oh) = (out_w as usize, out_h as usize);
         let xs = taps(w, ow);
         let ys = taps(h, oh);
         let mut labels = vec![0u8; ow * oh];
         let mut confidence = vec![0f32; ow * oh];
-        let row_len = w * classes;
-        let mut row = vec![0f32; row_len];
-        let mut px = vec![0f32; classes];
         for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
-            let r0 = &inter[y0 * row_len..][..row_len];
-            let r1 = &inter[y1 * row_len..][..row_len];
-            for ((o, a), b) in row.iter_mut().zip(r0).zip(r1) {
-                *o = a + fy * (b - a);
-            }
             for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
-                let a = &row[x0 * classes..][..classes];
-                let b = &row[x1 * classes..][..classes];
-                for ((o, a), b) in px.iter_mut().zip(a).zip(b) {
-                    *o = a + fx * (b - a);
-                }
-                let (mut best, mut best_p) = (0usize, f32::NEG_INFINITY);
-                for (k, p) in px.iter().enumerate() {
-                    if *p > best_p {
-                        best = k;
-                        best_p = *p;
+                let idx = [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1];
+                let wt = [
+                    (1.0 - fy) * (1.0 - fx),
+                    (1.0 - fy) * fx,
+                    fy * (1.0 - fx),
+                    fy * fx,
+                ];
+                let l = best[idx[0]];
+                let (label, p) = if idx.iter().all(|i| best[*i] == l) {
+                    (l, (0..4).map(|k| wt[k] * best_p[idx[k]]).sum())
+                } else {
+                    let (mut bl, mut bp) = (0u8, f32::NEG_INFINITY);
+                    for c in 0..classes {
+                        let pl = &probs[c * plane..(c + 1) * plane];
+                        let v: f32 = (0..4).map(|k| wt[k] * pl[idx[k]]).sum();
+                        if v > bp {
+                            bp = v;
+                            bl = c as u8;
+                        }
                     }
-                }
-                labels[oy * ow + ox] = best as u8;
-                confidence[oy * ow + ox] = best_p;
+                    (bl, bp)
+                };
+                labels[oy * ow + ox] = label;
+                confidence[oy * ow + ox] = p;
             }
         }
         LabelMap {
@@ -311,27 +320,54 @@ mod tests {
         assert!(exp_nonpositive(-200.0) >= 0.0 && exp_nonpositive(-200.0) < 1e-37);
     }
 
+    /// Full bilinear blend of every class at every output pixel, then the argmax.
+    fn reference(probs: &[f32], c: usize, h: usize, w: usize, ow: usize, oh: usize) -> LabelMap {
+        let (xs, ys) = (taps(w, ow), taps(h, oh));
+        let mut labels = Vec::new();
+        let mut confidence = Vec::new();
+        for &(y0, y1, fy) in &ys {
+            for &(x0, x1, fx) in &xs {
+                let v = |k: usize| {
+                    let p = &probs[k * h * w..];
+                    (1.0 - fy) * ((1.0 - fx) * p[y0 * w + x0] + fx * p[y0 * w + x1])
+                        + fy * ((1.0 - fx) * p[y1 * w + x0] + fx * p[y1 * w + x1])
+                };
+                let best = (0..c)
+                    .max_by(|a, b| v(*a).total_cmp(&v(*b)))
+                    .expect("class");
+                labels.push(best as u8);
+                confidence.push(v(best));
+            }
+        }
+        LabelMap {
+            width: ow as u32,
+            height: oh as u32,
+            labels,
+            confidence,
+        }
+    }
+
     #[test]
-    fn logits_and_probabilities_give_the_same_map() {
-        let logits: Vec<f32> = (0..3 * 5 * 7)
-            .map(|i| ((i * 37 % 11) as f32) * 0.3)
+    fn the_boundary_shortcut_equals_the_full_blend() {
+        // Blocky logits (regions with boundaries) plus a little texture.
+        let (c, h, w) = (4usize, 9usize, 11usize);
+        let logits: Vec<f32> = (0..c * h * w)
+            .map(|i| {
+                let (k, p) = (i / (h * w), i % (h * w));
+                let (y, x) = (p / w, p % w);
+                let region = (y / 3 + x / 4) % c;
+                (if region == k { 3.0 } else { 0.0 }) + ((i * 37 % 11) as f32) * 0.05
+            })
             .collect();
         let mut probs = logits.clone();
-        softmax_planes(&mut probs, 3, 35);
-        let a = LabelMap::from_logits(&logits, 3, 5, 7, 13, 9);
-        let b = LabelMap::from_probs(&probs, 3, 5, 7, 13, 9);
-        assert_eq!(a.labels, b.labels);
-        for (x, y) in a.confidence.iter().zip(&b.confidence) {
-            assert!((x - y).abs() < 1e-5);
-        }
-        // Same size: the identity (every tap on a source pixel).
-        let same = LabelMap::from_probs(&probs, 3, 5, 7, 7, 5);
-        for p in 0..35 {
-            let best = (0..3)
-                .max_by(|i, j| probs[i * 35 + p].total_cmp(&probs[j * 35 + p]))
-                .expect("class");
-            assert_eq!(same.labels[p] as usize, best);
-            assert!((same.confidence[p] - probs[best * 35 + p]).abs() < 1e-6);
+        softmax_planes(&mut probs, c, h * w);
+        for (ow, oh) in [(22usize, 18usize), (11, 9), (17, 13), (5, 4)] {
+            let fast = LabelMap::from_logits(&logits, c, h, w, ow as u32, oh as u32);
+            let want = reference(&probs, c, h, w, ow, oh);
+            assert_eq!(fast.labels, want.labels, "{ow}x{oh}");
+            for (a, b) in fast.confidence.iter().zip(&want.confidence) {
+                assert!((a - b).abs() < 1e-5, "{ow}x{oh}: {a} vs {b}");
+            }
         }
     }
 

@@ -538,7 +538,9 @@ fn view_of(label: &str, url: &str) -> Option<View> {
         .ok()?;
     let size = label.split(", ").nth(1)?.split(' ').next()?;
     let (w, h) = size.split_once('x')?;
-    let bytes = base64::engine::general_purpose::STANDARD.decode(data).ok()?;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(data)
+        .ok()?;
     Some(View {
         image: EncodedImage {
             encoding,

@@ -60,9 +60,7 @@ impl ReasoningError {
             E::Upstream { .. }
             | E::RetriesExhausted { .. }
             | E::InvalidReply { .. }
-            | E::Perception(_) => {
-                ErrorCode::Unavailable
-            }
+            | E::Perception(_) => ErrorCode::Unavailable,
             E::Overloaded { .. } | E::RateLimited { .. } => ErrorCode::ResourceExhausted,
         }
     }

@@ -62,7 +62,9 @@ fn best_of<'a>(dets: &'a [v1::Detection], phrase: &str) -> Option<&'a v1::Detect
 }
 
 fn box_of(d: &v1::Detection) -> Option<[f32; 4]> {
-    d.r#box.as_ref().map(|b| [b.x_min, b.y_min, b.x_max, b.y_max])
+    d.r#box
+        .as_ref()
+        .map(|b| [b.x_min, b.y_min, b.x_max, b.y_max])
 }
 
 fn area_fraction(d: &v1::Detection, w: u32, h: u32) -> f32 {
@@ -94,7 +96,11 @@ impl Evidence for PerceptionEvidence {
         if !query.is_empty() && query != DOORWAY {
             phrases.push(query.clone());
         }
-        let (mut c1, mut c2, mut c3) = (self.client.clone(), self.client.clone(), self.client.clone());
+        let (mut c1, mut c2, mut c3) = (
+            self.client.clone(),
+            self.client.clone(),
+            self.client.clone(),
+        );
         let detect = c1.detect(v1::DetectRequest {
             images: images.clone(),
             phrases,
@@ -106,7 +112,9 @@ impl Evidence for PerceptionEvidence {
         });
         let floor = c3.floor_mask(v1::FloorMaskRequest { images });
         let (detect, labels, floor) = tokio::join!(detect, labels, floor);
-        let detect = detect.map_err(|s| perception_error("detect", s))?.into_inner();
+        let detect = detect
+            .map_err(|s| perception_error("detect", s))?
+            .into_inner();
         let labels = labels
             .map_err(|s| perception_error("scene labels", s))?
             .into_inner();

@@ -295,7 +295,9 @@ pub fn evidence_from_config(config: &ReasoningConfig) -> Result<Arc<dyn Evidence
         None => Ok(Arc::new(NoEvidence)),
         Some(url) => {
             let channel = navi_service::runner::endpoint(url)
-                .map_err(|e| ReasoningError::Config(format!("NAVI_REASONING_PERCEPTION_URL {url}: {e}")))?
+                .map_err(|e| {
+                    ReasoningError::Config(format!("NAVI_REASONING_PERCEPTION_URL {url}: {e}"))
+                })?
                 .connect_lazy();
             Ok(Arc::new(crate::perception::PerceptionEvidence::new(
                 channel,

@@ -202,7 +202,9 @@ fn target_point(sub_goal: &SubGoal, ev: &ViewEvidence, w: u32, h: u32) -> Option
     let x = ((b[0] + b[2]) / 2.0).clamp(0.0, w - 1.0);
     // The bottom of the box is where the thing meets the floor; never aim above the
     // horizon or into the robot's feet.
-    let y = b[3].clamp(h * 0.55, h * 0.92);
+    // Local navigation tracks points best in the middle band of the image: lower
+    // points leave the view before arrival.
+    let y = b[3].clamp(h * 0.55, h * 0.66);
     Some((x, y))
 }
 
@@ -228,7 +230,7 @@ pub fn refine(
             let perceived = evidence
                 .iter()
                 .any(|e| e.phrase_score.is_some() || e.door_score.is_some());
-            (w > 0 && h > 0 && !perceived).then(|| (w as f32 / 2.0, h as f32 * 0.75))
+            (w > 0 && h > 0 && !perceived).then(|| (w as f32 / 2.0, h as f32 * 0.62))
         }),
         reason: ranked
             .first()
@@ -391,7 +393,10 @@ fn verify_from_evidence(
             };
             if let Some(t) = target {
                 return Some(if in_room(t) {
-                    (Verdict::Commit, format!("scene labels place this in {here_name}, the sub-goal's {t}"))
+                    (
+                        Verdict::Commit,
+                        format!("scene labels place this in {here_name}, the sub-goal's {t}"),
+                    )
                 } else {
                     miss(format!("scene labels say {here_name}, not {t}"))
                 });
@@ -402,7 +407,9 @@ fn verify_from_evidence(
                     Verdict::Commit,
                     format!("scene labels say {here_name}: out of the {x}"),
                 ),
-                _ => miss(format!("scene labels say {here_name}: not yet out of the {x}")),
+                _ => miss(format!(
+                    "scene labels say {here_name}: not yet out of the {x}"
+                )),
             })
         }
         CompletionType::ObjectReach | CompletionType::ObjectStop | CompletionType::PortalStop => {
@@ -434,11 +441,17 @@ fn verify_from_evidence(
             Some(match best {
                 Some((s, a)) if s >= 0.5 && a >= need => (
                     Verdict::Commit,
-                    format!("{what} detected at {s:.2} covering {:.1} % of a view", a * 100.0),
+                    format!(
+                        "{what} detected at {s:.2} covering {:.1} % of a view",
+                        a * 100.0
+                    ),
                 ),
                 Some((s, a)) if s >= 0.5 => (
                     Verdict::Intermediate,
-                    format!("{what} in sight at {s:.2} but small ({:.1} % of a view): not there yet", a * 100.0),
+                    format!(
+                        "{what} in sight at {s:.2} but small ({:.1} % of a view): not there yet",
+                        a * 100.0
+                    ),
                 ),
                 _ => miss(format!("{what} not detected here")),
             })
@@ -446,7 +459,10 @@ fn verify_from_evidence(
         CompletionType::PortalTraverse => {
             if let Some(t) = rooms.last() {
                 return Some(if in_room(t) {
-                    (Verdict::Commit, format!("through: scene labels say {here_name}"))
+                    (
+                        Verdict::Commit,
+                        format!("through: scene labels say {here_name}"),
+                    )
                 } else {
                     miss(format!("scene labels say {here_name}, not {t}"))
                 });
@@ -666,14 +682,23 @@ mod tests {
         let outside = room_views(&["hallway", "hallway", "bedroom", "hallway", "", ""]);
         let v = |g: &SubGoal, a, ev: &[ViewEvidence]| verify(g, a, None, ev).verdict;
         assert_eq!(v(&enter, AssociationKind::New, &inside), Verdict::Commit);
-        assert_eq!(v(&enter, AssociationKind::New, &outside), Verdict::Intermediate);
+        assert_eq!(
+            v(&enter, AssociationKind::New, &outside),
+            Verdict::Intermediate
+        );
         assert_eq!(v(&enter, AssociationKind::Same, &outside), Verdict::Wrong);
-        assert_eq!(v(&enter, AssociationKind::Ambiguous, &inside), Verdict::Uncertain);
+        assert_eq!(
+            v(&enter, AssociationKind::Ambiguous, &inside),
+            Verdict::Uncertain
+        );
         let mut exit = enter.clone();
         exit.completion = CompletionType::RoomExit;
         exit.entities = vec!["the bedroom".into()];
         assert_eq!(v(&exit, AssociationKind::New, &outside), Verdict::Commit);
-        assert_eq!(v(&exit, AssociationKind::New, &inside), Verdict::Intermediate);
+        assert_eq!(
+            v(&exit, AssociationKind::New, &inside),
+            Verdict::Intermediate
+        );
         // "exit the bedroom into the hallway": the second room is the target.
         exit.entities.push("the hallway".into());
         assert_eq!(v(&exit, AssociationKind::New, &outside), Verdict::Commit);
@@ -720,7 +745,7 @@ mod tests {
         let views = [(-30.0, 224, 224), (0.0, 224, 224), (30.0, 224, 224)];
         let r = refine(&g, &views, &ev);
         assert_eq!(r.best_index, 2);
-        assert_eq!(r.target_point_px, Some((180.0, 170.0)));
+        assert_eq!(r.target_point_px, Some((180.0, 224.0 * 0.66)));
         // Nothing detected: no point, the caller's default applies.
         ev[2].phrase_score = Some(0.0);
         let r = refine(&g, &views, &ev);
