@@ -2,6 +2,8 @@
 //! `cargo run --release -p navi-place --example place_eval -- eval [pairs] [seed]`
 //! `cargo run --release -p navi-place --example place_eval -- calibrate [pairs] [seed]`
 //! `cargo run --release -p navi-place --example place_eval -- bench [anchors] [visits] [seed]`
+//! `cargo run --release -p navi-place --example place_eval -- dump train|val [pairs] [seed]`
+//! (every pair's raw evidence under the default thresholds, for error analysis)
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -17,6 +19,17 @@ fn main() -> anyhow::Result<()> {
                 o.remove("results");
             }
             v
+        }
+        Some("dump") => {
+            let split = match args.get(1).map(String::as_str) {
+                Some("train") => navi_sim::benchmark::Split::Train,
+                Some("val") => navi_sim::benchmark::Split::ValUnseen,
+                other => anyhow::bail!("dump train|val, got {other:?}"),
+            };
+            let t = navi_place::Thresholds::default();
+            let results =
+                navi_place::evaluation::run_pairs(split, num(3, 2026)?, num(2, 500)? as usize, &t)?;
+            serde_json::to_value(results)?
         }
         Some("bench") => {
             navi_place::bench(num(1, 30)? as usize, num(2, 40)? as usize, num(3, 2026)?)?

@@ -1,14 +1,20 @@
 //! Association, coarse to fine: (1) global-descriptor retrieval with cyclic view
 //! alignment over every candidate, (2) ORB matching with a ratio test and
-//! geometric verification of the six aligned view pairs (planar-motion essential
-//! matrix or pure yaw rotation, see `features`) for the best few candidates and
-//! shifts, (3) a semantic check when both sides carry a signature. The decision
-//! rule and its thresholds are in [`Thresholds`]; their defaults come from
-//! `calibrate` on train scenes (see `evaluation.rs`).
+//! geometric verification of the six aligned view pairs for the best few candidates
+//! and shifts: per pair (planar-motion essential matrix or pure yaw rotation, see
+//! `features`) to pick the shift, then jointly: one floor-plane motion for the whole
+//! scan, fitted to the aligned pairs and to each visit view's second-most overlapping
+//! anchor view, with positive depth, (3) a semantic check when both sides carry a
+//! signature. Same needs enough jointly verified inliers spread over enough views.
+//! The decision rule and its thresholds are in [`Thresholds`]; their defaults come
+//! from `calibrate` on train scenes (see `evaluation.rs`).
 
 use crate::PlaceError;
 use crate::descriptor::dot;
-use crate::features::{Intrinsics, match_ratio, planar_motion, yaw_rotation};
+use crate::features::{
+    Intrinsics, JointFit, Match, PairMatches, joint_planar, match_ratio, planar_motion,
+    yaw_rotation,
+};
 use crate::visit::{Semantics, Visit};
 use navi_domain::{AnchorId, Association, Scan};
 
@@ -23,8 +29,13 @@ pub struct Thresholds {
     pub shift_margin: f32,
     /// Candidates below this retrieval score are not verified (they cannot be Same).
     pub verify_min_retrieval: f32,
-    /// Same needs at least this many verified inliers over the six aligned pairs...
+    /// Same needs at least this many jointly verified inliers (one motion for the
+    /// whole scan, see [`joint_verification`])...
     pub same_min_inliers: u32,
+    /// ... in at least this many of the six visit views ...
+    pub same_min_views: u32,
+    /// ... a view counting when it has at least this many of them ...
+    pub view_min_inliers: u32,
     /// ... and at least this retrieval score.
     pub same_min_retrieval: f32,
     /// A second candidate with this fraction of the best one's inliers makes the
@@ -39,10 +50,10 @@ pub struct Thresholds {
     /// Lowe ratio and Hamming bound of ORB matching.
     pub match_ratio: f32,
     pub match_max_hamming: u32,
-    /// Epipolar (Sampson) distance bound of the planar-motion fit, working pixels.
+    /// Epipolar (Sampson) distance bound of the planar-motion fits, working pixels.
     pub planar_threshold_px: f64,
-    /// Pairs whose fitted yaw differs from the best pair's by more than this do not
-    /// count.
+    /// Per-pair fits whose yaw differs from the best pair's by more than this do not
+    /// count when the shift is chosen.
     pub yaw_tolerance_deg: f32,
     /// Horizontal field of view of the camera (the body's), degrees.
     pub hfov_deg: f64,
@@ -50,24 +61,28 @@ pub struct Thresholds {
 
 impl Default for Thresholds {
     fn default() -> Self {
-        // Calibrated on 600 TRAIN pairs (seed 2026): `cargo run --release -p navi-place
-        // --example place_eval -- calibrate 600 2026`. The F1-best Same rule there is
-        // inliers >= 60 (F1 0.923; retrieval adds nothing above 0.0..0.4, 0.3 is kept
-        // as a floor for many-candidate retrieval). The Ambiguous band starts above
-        // the neighbour negatives' 95th percentile of inliers (44) and the negatives'
-        // 99th percentile of retrieval (0.85, rounded down).
+        // Calibrated on TRAIN pairs only: `cargo run --release -p navi-place --example
+        // place_eval -- calibrate 2400 2026` (1200 pairs of the train scenes of
+        // benchmark seed 2026 and 1200 of seed 2027). The F1-best Same rule there
+        // (F1 0.929) is: at least 46 jointly verified inliers, at least 4 views with 3
+        // or more of them, retrieval at least 0.45 (3 of the 1200 train revisits
+        // score below). The Ambiguous band starts above the neighbour negatives' 95th
+        // percentile of inliers (30) and at the negatives' 99th percentile of
+        // retrieval (0.82, rounded down).
         Thresholds {
             verify_top_k: 4,
             verify_shifts: 2,
             shift_margin: 0.02,
             verify_min_retrieval: 0.2,
-            same_min_inliers: 60,
-            same_min_retrieval: 0.3,
+            same_min_inliers: 46,
+            same_min_views: 4,
+            view_min_inliers: 3,
+            same_min_retrieval: 0.45,
             runner_up_ratio: 0.8,
-            ambiguous_min_inliers: 45,
+            ambiguous_min_inliers: 31,
             ambiguous_min_retrieval: 0.8,
             semantic_min_agreement: 0.25,
-            match_ratio: 0.8,
+            match_ratio: 0.85,
             match_max_hamming: 64,
             planar_threshold_px: 1.5,
             yaw_tolerance_deg: 180.0,
@@ -84,10 +99,12 @@ pub struct CandidateEvidence {
     pub retrieval_score: f32,
     /// The visit's view i matches the anchor's view (i + view_shift) mod 6.
     pub view_shift: i32,
-    /// Verified inliers summed over the six aligned pairs (0 when not verified).
+    /// Jointly verified inliers (one motion for the whole scan; 0 when not verified).
     pub inliers: u32,
+    /// Visit views with at least `view_min_inliers` of them.
+    pub views: u32,
     pub verified: bool,
-    /// Per aligned view pair, when verified.
+    /// Per visit view, when verified.
     pub pairs: Vec<PairCheck>,
     /// 0..1 when both signatures exist, -1 when the check was not possible.
     pub semantic_agreement: f32,
@@ -123,59 +140,202 @@ pub fn cyclic_alignment(visit: &Visit, anchor: &Visit) -> (f32, i32) {
     (s[k], k as i32)
 }
 
-/// What geometric verification found for one aligned view pair.
+/// What geometric verification found for one visit view.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct PairCheck {
+    /// Tentative matches with the aligned anchor view.
     pub matches: u32,
+    /// Inliers of the pair's own motion (planar or pure rotation).
     pub inliers: u32,
-    /// Relative yaw of the planar-motion fit, degrees.
+    /// Relative yaw of that fit, degrees.
     pub yaw_deg: f32,
+    /// Inliers of the scan's one motion in this view (aligned anchor view and its
+    /// neighbour together); 0 until [`joint_verification`].
+    pub joint_inliers: u32,
 }
 
-/// Planar-motion verification of the six view pairs aligned by `shift`.
-pub fn aligned_pairs(visit: &Visit, anchor: &Visit, shift: i32, t: &Thresholds) -> Vec<PairCheck> {
+/// The six aligned view pairs under one shift: per-pair checks, and what the joint
+/// fit needs (tentative matches, per-pair motion hypotheses, intrinsics).
+pub struct ShiftCheck {
+    pub shift: usize,
+    pub pairs: Vec<PairCheck>,
+    matches: Vec<PairMatches>,
+    yaws: Vec<f64>,
+    dirs: Vec<f64>,
+    intrinsics: Option<(Intrinsics, Intrinsics)>,
+}
+
+/// How the yaw and the translation direction seen by a view pair turn with the view
+/// index, in the fit's conventions (the visit's camera first, the anchor's second):
+/// pair (visit view i, anchor view i + shift + delta) sees the scan's motion with
+/// its yaw turned by `delta` steps and its direction by `i + delta` steps.
+const YAW_STEP_SIGN: f64 = 1.0;
+const DIR_STEP_SIGN: f64 = -1.0;
+/// Per-pair fits with at least this many inliers propose joint hypotheses.
+const HYPOTHESIS_MIN_INLIERS: usize = 8;
+/// Relative inverse depth (|t| / depth) below which a joint inlier counts as behind
+/// a camera; the small tolerance keeps the points of a pure rotation (zero depth
+/// signal) and measurement noise.
+const MIN_INVERSE_DEPTH: f64 = -0.02;
+
+fn pair_offsets(i: usize, delta: i32) -> (f64, f64) {
+    let step = (360.0 / Scan::VIEWS as f64).to_radians();
+    (
+        YAW_STEP_SIGN * delta as f64 * step,
+        DIR_STEP_SIGN * (i as f64 + delta as f64) * step,
+    )
+}
+
+fn scan_intrinsics(v: &Visit, t: &Thresholds) -> Option<Intrinsics> {
+    Intrinsics::estimate(
+        v.views.iter().flat_map(|w| w.local.points.iter().copied()),
+        t.hfov_deg,
+    )
+}
+
+/// Tentative matches between the visit's and one anchor's views, computed once per
+/// view pair (shifts and the neighbouring-view pairs of the joint fit share them).
+pub struct MatchCache<'a> {
+    visit: &'a Visit,
+    anchor: &'a Visit,
+    pairs: Vec<Option<Vec<Match>>>,
+}
+
+impl<'a> MatchCache<'a> {
+    pub fn new(visit: &'a Visit, anchor: &'a Visit) -> Self {
+        MatchCache {
+            visit,
+            anchor,
+            pairs: vec![None; visit.views.len() * anchor.views.len()],
+        }
+    }
+
+    fn get(&mut self, i: usize, j: usize, t: &Thresholds) -> &[Match] {
+        let slot = &mut self.pairs[i * self.anchor.views.len() + j];
+        slot.get_or_insert_with(|| {
+            match_ratio(
+                &self.visit.views[i].local.descriptors,
+                &self.anchor.views[j].local.descriptors,
+                t.match_ratio,
+                t.match_max_hamming,
+            )
+        })
+    }
+}
+
+/// Per-pair verification of the six view pairs aligned by `shift`.
+pub fn aligned_pairs(cache: &mut MatchCache<'_>, shift: i32, t: &Thresholds) -> ShiftCheck {
+    let (visit, anchor) = (cache.visit, cache.anchor);
     let n = Scan::VIEWS;
-    let intr = |v: &Visit| {
-        Intrinsics::estimate(
-            v.views.iter().flat_map(|w| w.local.points.iter().copied()),
-            t.hfov_deg,
-        )
+    let k = shift.rem_euclid(n as i32) as usize;
+    let mut out = ShiftCheck {
+        shift: k,
+        pairs: Vec::new(),
+        matches: Vec::new(),
+        yaws: Vec::new(),
+        dirs: Vec::new(),
+        intrinsics: None,
     };
-    let (Some(ka), Some(kb)) = (intr(visit), intr(anchor)) else {
-        return Vec::new();
+    let (Some(ka), Some(kb)) = (scan_intrinsics(visit, t), scan_intrinsics(anchor, t)) else {
+        return out;
     };
-    let mut out = Vec::with_capacity(n);
+    out.intrinsics = Some((ka, kb));
     for i in 0..n {
         let a = &visit.views[i].local;
-        let b = &anchor.views[(i + shift.rem_euclid(n as i32) as usize) % n].local;
-        let m = match_ratio(
-            &a.descriptors,
-            &b.descriptors,
-            t.match_ratio,
-            t.match_max_hamming,
-        );
+        let b = &anchor.views[(i + k) % n].local;
+        let m = cache.get(i, (i + k) % n, t);
         let planar = planar_motion(
             &a.points,
             &b.points,
-            &m,
+            m,
             &ka,
             &kb,
             t.planar_threshold_px,
             200,
         );
-        let rotation = yaw_rotation(&a.points, &b.points, &m, &ka, &kb, t.planar_threshold_px);
+        let rotation = yaw_rotation(&a.points, &b.points, m, &ka, &kb, t.planar_threshold_px);
+        let (yaw_off, dir_off) = pair_offsets(i, 0);
+        for f in planar.iter().chain(rotation.iter()) {
+            if f.inliers >= HYPOTHESIS_MIN_INLIERS {
+                out.yaws.push(f.yaw_rad - yaw_off);
+                if let Some(d) = f.dir_rad {
+                    out.dirs.push(d - dir_off);
+                }
+            }
+        }
         // Whichever explains more: translation (planar motion) or none (rotation).
         let fit = match (planar, rotation) {
             (Some(p), Some(r)) => Some(if r.inliers > p.inliers { r } else { p }),
             (p, r) => p.or(r),
         };
-        out.push(PairCheck {
+        let mut pm = PairMatches::new(&a.points, &b.points, m, &ka, &kb);
+        (pm.yaw_offset, pm.dir_offset) = (yaw_off, dir_off);
+        out.matches.push(pm);
+        out.pairs.push(PairCheck {
             matches: m.len() as u32,
             inliers: fit.map_or(0, |f| f.inliers as u32),
             yaw_deg: fit.map_or(0.0, |f| f.yaw_rad.to_degrees() as f32),
+            joint_inliers: 0,
         });
     }
     out
+}
+
+/// Joint verification of a shift: one floor-plane motion (yaw, translation
+/// direction) for all six aligned pairs, with every inlier in front of both cameras;
+/// then, since the residual yaw leaves part of each visit view in the neighbouring
+/// anchor view, that view is matched too and the motion refitted on all twelve
+/// pairs. Fills `joint_inliers` per visit view and returns the fit.
+pub fn joint_verification(
+    cache: &mut MatchCache<'_>,
+    check: &mut ShiftCheck,
+    t: &Thresholds,
+) -> Option<JointFit> {
+    let n = Scan::VIEWS;
+    let (visit, anchor) = (cache.visit, cache.anchor);
+    let (ka, kb) = check.intrinsics?;
+    let thr = t.planar_threshold_px / ka.f_px.max(1.0);
+    let first = joint_planar(
+        &check.matches,
+        &check.yaws,
+        &check.dirs,
+        thr,
+        MIN_INVERSE_DEPTH,
+    )?;
+    let delta: i32 = if YAW_STEP_SIGN * first.yaw_rad > 0.0 {
+        -1
+    } else {
+        1
+    };
+    let mut all = check.matches.clone();
+    for i in 0..n {
+        let j = (i as i32 + check.shift as i32 + delta).rem_euclid(n as i32) as usize;
+        let m = cache.get(i, j, t);
+        let mut pm = PairMatches::new(
+            &visit.views[i].local.points,
+            &anchor.views[j].local.points,
+            m,
+            &ka,
+            &kb,
+        );
+        (pm.yaw_offset, pm.dir_offset) = pair_offsets(i, delta);
+        all.push(pm);
+    }
+    let joint = joint_planar(
+        &all,
+        &[first.yaw_rad],
+        &[first.dir_rad],
+        thr,
+        MIN_INVERSE_DEPTH,
+    )
+    .unwrap_or(first);
+    for (p, c) in check.pairs.iter_mut().zip(&joint.per_pair) {
+        p.joint_inliers = *c;
+    }
+    for (p, c) in check.pairs.iter_mut().zip(joint.per_pair.iter().skip(n)) {
+        p.joint_inliers += *c;
+    }
+    Some(joint)
 }
 
 /// Inliers of the pairs that agree on one relative yaw: the six views of a scan turn
@@ -242,6 +402,7 @@ pub fn associate(
                 retrieval_score: score,
                 view_shift: shift,
                 inliers: 0,
+                views: 0,
                 verified: false,
                 pairs: Vec::new(),
                 semantic_agreement: semantic_agreement(
@@ -266,8 +427,10 @@ pub fn associate(
         // The global descriptors pick the shift only coarsely (a scan may start at
         // any yaw, so neighbouring shifts can score alike): verify the best few and
         // keep the geometrically strongest.
-        let scores = shift_scores(visit, &candidates[i].1);
-        let mut best: Option<(u32, i32, Vec<PairCheck>)> = None;
+        let anchor = &candidates[i].1;
+        let mut cache = MatchCache::new(visit, anchor);
+        let scores = shift_scores(visit, anchor);
+        let mut best: Option<(u32, ShiftCheck)> = None;
         let ranked = ranked_shifts(&scores);
         let top = scores[ranked[0]];
         // At least `verify_shifts`, plus any other shift the descriptors cannot tell
@@ -278,16 +441,24 @@ pub fn associate(
             .take_while(|&(r, &k)| r < t.verify_shifts.max(1) || scores[k] >= top - t.shift_margin)
             .map(|(_, &k)| k);
         for k in verify {
-            let pairs = aligned_pairs(visit, &candidates[i].1, k as i32, t);
-            let inl = consistent_inliers(&pairs, t);
+            let check = aligned_pairs(&mut cache, k as i32, t);
+            let inl = consistent_inliers(&check.pairs, t);
             if best.as_ref().is_none_or(|b| inl > b.0) {
-                best = Some((inl, k as i32, pairs));
+                best = Some((inl, check));
             }
         }
-        if let Some((inl, k, pairs)) = best {
-            evidence[i].inliers = inl;
-            evidence[i].view_shift = k;
-            evidence[i].pairs = pairs;
+        // The joint fit (the evidence the decision uses) only for the chosen shift.
+        if let Some((_, mut check)) = best {
+            if joint_verification(&mut cache, &mut check, t).is_some() {
+                evidence[i].inliers = check.pairs.iter().map(|p| p.joint_inliers).sum();
+                evidence[i].views = check
+                    .pairs
+                    .iter()
+                    .filter(|p| p.joint_inliers >= t.view_min_inliers)
+                    .count() as u32;
+            }
+            evidence[i].view_shift = check.shift as i32;
+            evidence[i].pairs = check.pairs;
         }
         evidence[i].verified = true;
     }
@@ -311,7 +482,10 @@ fn vetoed(c: &CandidateEvidence, t: &Thresholds) -> bool {
 /// The decision rule over evidence sorted strongest first.
 pub fn decide(evidence: &[CandidateEvidence], t: &Thresholds) -> Association {
     let same_ok = |c: &CandidateEvidence| {
-        c.verified && c.inliers >= t.same_min_inliers && c.retrieval_score >= t.same_min_retrieval
+        c.verified
+            && c.inliers >= t.same_min_inliers
+            && c.views >= t.same_min_views
+            && c.retrieval_score >= t.same_min_retrieval
     };
     if let Some(best) = evidence.first().filter(|b| same_ok(b) && !vetoed(b, t)) {
         let rivals: Vec<&CandidateEvidence> = evidence[1..]
@@ -353,6 +527,7 @@ mod tests {
             retrieval_score: r,
             view_shift: 2,
             inliers: inl,
+            views: 6,
             verified: true,
             pairs: Vec::new(),
             semantic_agreement: sem,
@@ -375,6 +550,14 @@ mod tests {
             (vec![ev("a", 0.1, lo, n)], "new"),
             (vec![ev("a", 0.9, hi, 0.0)], "ambiguous"),
             (vec![ev("a", 0.9, hi, 1.0)], "same:a"),
+            // Enough inliers, but in too few views: not Same (Ambiguous here).
+            (
+                vec![CandidateEvidence {
+                    views: t.same_min_views.saturating_sub(1),
+                    ..ev("a", 0.9, hi, n)
+                }],
+                "ambiguous",
+            ),
             (
                 vec![ev("a", 0.3, t.ambiguous_min_inliers + 1, n)],
                 "ambiguous",

@@ -114,6 +114,8 @@ impl PlaceConfig {
                     1.0,
                 )?,
                 same_min_inliers: s.bounded("SAME_MIN_INLIERS", dt.same_min_inliers, 1, 100_000)?,
+                same_min_views: s.bounded("SAME_MIN_VIEWS", dt.same_min_views, 0, 6)?,
+                view_min_inliers: s.bounded("VIEW_MIN_INLIERS", dt.view_min_inliers, 1, 10_000)?,
                 same_min_retrieval: s.bounded(
                     "SAME_MIN_RETRIEVAL",
                     dt.same_min_retrieval,
@@ -186,6 +188,7 @@ mod tests {
         for (var, value) in [
             ("NAVI_PLACE_WORKERS", "0"),
             ("NAVI_PLACE_SAME_MIN_INLIERS", "many"),
+            ("NAVI_PLACE_SAME_MIN_VIEWS", "7"),
             ("NAVI_PLACE_MATCH_RATIO", "3"),
             ("NAVI_PLACE_CACHE_TTL_MS", "1h"),
             ("NAVI_PLACE_AMBIGUOUS_MIN_INLIERS", "99999"),

@@ -284,7 +284,9 @@ pub struct PairResult {
     pub scene: u64,
     pub decision: &'static str,
     pub retrieval_score: f32,
+    /// Jointly verified inliers, and the visit views holding enough of them.
     pub inliers: u32,
+    pub views: u32,
     pub view_shift: i32,
     pub expected_shift: i32,
     pub pairs: Vec<associate::PairCheck>,
@@ -322,6 +324,7 @@ pub fn run_pairs(
             },
             retrieval_score: ev.retrieval_score,
             inliers: ev.inliers,
+            views: ev.views,
             view_shift: ev.view_shift,
             expected_shift: expected_shift(&spec.anchor, &spec.query),
             pairs: ev.pairs.clone(),
@@ -412,38 +415,47 @@ pub fn evaluate_with(
     Ok(v)
 }
 
-/// Calibration on TRAIN scenes (never val_unseen): every pair verified, then a grid
-/// search for the F1-best Same rule (inliers, retrieval), and the percentiles the
-/// Ambiguous band is read from. Reported, not applied: the chosen values are the
-/// defaults of [`Thresholds`].
+/// Calibration on TRAIN scenes (never val_unseen): `pairs` labelled pairs, half from
+/// the train scenes of benchmark `seed` and half from those of `seed + 1`, every pair
+/// verified; then a grid search for the F1-best Same rule (jointly verified inliers,
+/// verified views, retrieval), and the percentiles the Ambiguous band is read from.
+/// Reported, not applied: the chosen values are the defaults of [`Thresholds`].
 pub fn calibrate(pairs: usize, seed: u64) -> Result<serde_json::Value, PlaceError> {
     // Verification on every pair, thresholds out of the way: raw evidence.
     let raw = Thresholds {
         verify_min_retrieval: -1.0,
         ..Thresholds::default()
     };
-    let results = run_pairs(Split::Train, seed, pairs, &raw)?;
-    let mut best = (f64::NEG_INFINITY, 0u32, 0f32);
-    for inl in (10..=300).step_by(5) {
-        for r10 in 0..=16 {
-            let ret = r10 as f32 * 0.05;
-            let (mut tp, mut fp, mut fne) = (0f64, 0f64, 0f64);
-            for r in &results {
-                let same = r.inliers >= inl && r.retrieval_score >= ret;
-                match (r.kind.is_same(), same) {
-                    (true, true) => tp += 1.0,
-                    (false, true) => fp += 1.0,
-                    (true, false) => fne += 1.0,
-                    _ => {}
+    let mut results = run_pairs(Split::Train, seed, pairs / 2, &raw)?;
+    results.extend(run_pairs(Split::Train, seed + 1, pairs - pairs / 2, &raw)?);
+    let views =
+        |r: &PairResult, min: u32| r.pairs.iter().filter(|p| p.joint_inliers >= min).count() as u32;
+    let mut best = (f64::NEG_INFINITY, 0u32, 0u32, 0u32, 0f32);
+    for inl in (10..=300).step_by(2) {
+        for (vm, v) in [3u32, 5, 8]
+            .into_iter()
+            .flat_map(|m| (0..=6u32).map(move |v| (m, v)))
+        {
+            for r10 in 0..=10 {
+                let ret = r10 as f32 * 0.05;
+                let (mut tp, mut fp, mut fne) = (0f64, 0f64, 0f64);
+                for r in &results {
+                    let same = r.inliers >= inl && views(r, vm) >= v && r.retrieval_score >= ret;
+                    match (r.kind.is_same(), same) {
+                        (true, true) => tp += 1.0,
+                        (false, true) => fp += 1.0,
+                        (true, false) => fne += 1.0,
+                        _ => {}
+                    }
                 }
-            }
-            let f1 = if tp == 0.0 {
-                0.0
-            } else {
-                2.0 * tp / (2.0 * tp + fp + fne)
-            };
-            if f1 > best.0 + 1e-9 {
-                best = (f1, inl, ret);
+                let f1 = if tp == 0.0 {
+                    0.0
+                } else {
+                    2.0 * tp / (2.0 * tp + fp + fne)
+                };
+                if f1 > best.0 + 1e-9 {
+                    best = (f1, inl, v, vm, ret);
+                }
             }
         }
     }
@@ -476,14 +488,24 @@ pub fn calibrate(pairs: usize, seed: u64) -> Result<serde_json::Value, PlaceErro
             .copied()
             .unwrap_or(0.0)
     };
+    let mut neighbour_inliers: Vec<u32> = results
+        .iter()
+        .filter(|r| r.kind == PairKind::Neighbour)
+        .map(|r| r.inliers)
+        .collect();
+    neighbour_inliers.sort_unstable();
     Ok(json!({
         "split": "train",
         "pairs": results.len(),
         "seed": seed,
         "best_f1": best.0,
+        "seeds": [seed, seed + 1],
         "same_min_inliers": best.1,
-        "same_min_retrieval": best.2,
-        "negative_inliers_p50_p90_p99": [q(&neg_inliers, 0.5), q(&neg_inliers, 0.9), q(&neg_inliers, 0.99)],
+        "same_min_views": best.2,
+        "view_min_inliers": best.3,
+        "same_min_retrieval": best.4,
+        "negative_inliers_p50_p90_p95_p99": [q(&neg_inliers, 0.5), q(&neg_inliers, 0.9), q(&neg_inliers, 0.95), q(&neg_inliers, 0.99)],
+        "neighbour_inliers_p95": q(&neighbour_inliers, 0.95),
         "positive_inliers_p10_p50_p90": [q(&pos_inliers, 0.1), q(&pos_inliers, 0.5), q(&pos_inliers, 0.9)],
         "negative_retrieval_p50_p90_p99": [neg_ret_q(0.5), neg_ret_q(0.9), neg_ret_q(0.99)],
         "results": results,

@@ -74,10 +74,13 @@ pub struct OrbParams {
 
 impl Default for OrbParams {
     fn default() -> Self {
+        // Eight pyramid levels (scale 1.2, a range of 3.6): a revisit up to 1 m away
+        // sees nearby surfaces at up to about three times the scale; six levels lost
+        // them (train calibration F1 0.928 -> 0.935 with the joint fit).
         OrbParams {
             max_keypoints: 300,
             fast_threshold: 12,
-            levels: 6,
+            levels: 8,
         }
     }
 }
@@ -371,6 +374,9 @@ pub struct PlanarFit {
     pub inliers: usize,
     /// Relative yaw of the second camera with respect to the first.
     pub yaw_rad: f64,
+    /// Direction of the floor-plane translation, `atan2(tz, tx)` in the second
+    /// camera's frame (modulo pi: E has no sign); None for the pure-rotation model.
+    pub dir_rad: Option<f64>,
 }
 
 fn planar_row(x1: [f64; 2], x2: [f64; 2]) -> [f64; 4] {
@@ -487,13 +493,26 @@ pub fn planar_motion(
     threshold_px: f64,
     iterations: usize,
 ) -> Option<PlanarFit> {
-    use rand::{Rng, SeedableRng};
     if matches.len() < 6 {
         return None;
     }
     let x1: Vec<[f64; 2]> = matches.iter().map(|&(i, _)| ka.normalise(pa[i])).collect();
     let x2: Vec<[f64; 2]> = matches.iter().map(|&(_, j)| kb.normalise(pb[j])).collect();
-    let thr = (threshold_px / ka.f_px.max(1.0)).powi(2);
+    planar_motion_normalised(&x1, &x2, threshold_px / ka.f_px.max(1.0), iterations)
+}
+
+/// [`planar_motion`] on normalised coordinates; `threshold` in normalised units.
+fn planar_motion_normalised(
+    x1: &[[f64; 2]],
+    x2: &[[f64; 2]],
+    threshold: f64,
+    iterations: usize,
+) -> Option<PlanarFit> {
+    use rand::{Rng, SeedableRng};
+    if x1.len() < 6 || x1.len() != x2.len() {
+        return None;
+    }
+    let thr = threshold * threshold;
     let n = x1.len();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x91A4 ^ n as u64);
     let count = |e: &[f64; 4]| (0..n).filter(|&k| sampson(e, x1[k], x2[k]) < thr).count();
@@ -543,6 +562,7 @@ pub fn planar_motion(
     Some(PlanarFit {
         inliers: inl,
         yaw_rad: yaw_of(&e),
+        dir_rad: Some((-e[0]).atan2(e[3])),
     })
 }
 
@@ -587,10 +607,183 @@ pub fn yaw_rotation(
             best = Some(PlanarFit {
                 inliers: c,
                 yaw_rad: yaw,
+                dir_rad: None,
             });
         }
     }
     best
+}
+
+/// The planar-motion essential matrix `[a, b, d, e]` of a yaw and a unit translation
+/// direction `atan2(tz, tx)` (both in the second camera's frame).
+pub fn planar_essential(yaw_rad: f64, dir_rad: f64) -> [f64; 4] {
+    let (c, s) = (yaw_rad.cos(), yaw_rad.sin());
+    let (tx, tz) = (dir_rad.cos(), dir_rad.sin());
+    [-tz, tz * c + tx * s, tz * s - tx * c, tx]
+}
+
+/// The tentative correspondences of one view pair of two scans, in normalised
+/// coordinates, with where the pair sits in the scans: one floor-plane motion (yaw,
+/// direction) of the whole scan is seen by this pair as (yaw + `yaw_offset`,
+/// direction + `dir_offset`).
+#[derive(Debug, Clone, Default)]
+pub struct PairMatches {
+    pub x1: Vec<[f64; 2]>,
+    pub x2: Vec<[f64; 2]>,
+    pub yaw_offset: f64,
+    pub dir_offset: f64,
+}
+
+impl PairMatches {
+    pub fn new(
+        pa: &[[f32; 2]],
+        pb: &[[f32; 2]],
+        matches: &[Match],
+        ka: &Intrinsics,
+        kb: &Intrinsics,
+    ) -> Self {
+        PairMatches {
+            x1: matches.iter().map(|&(i, _)| ka.normalise(pa[i])).collect(),
+            x2: matches.iter().map(|&(_, j)| kb.normalise(pb[j])).collect(),
+            yaw_offset: 0.0,
+            dir_offset: 0.0,
+        }
+    }
+}
+
+/// One rigid floor-plane motion shared by all the view pairs of two scans.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointFit {
+    pub yaw_rad: f64,
+    pub dir_rad: f64,
+    /// Inliers per pair.
+    pub per_pair: Vec<u32>,
+}
+
+impl JointFit {
+    pub fn inliers(&self) -> u32 {
+        self.per_pair.iter().sum()
+    }
+}
+
+/// Relative inverse depth `|t| / Z` of a correspondence under a planar motion (yaw,
+/// translation direction t = (cos dir, 0, sin dir) in the second camera): from
+/// x2 ~ R x1 + rho t. Its sign is the sign of t (E has none); None when the match
+/// carries no depth (on the epipole or at infinity).
+pub fn inverse_depth(x1: [f64; 2], x2: [f64; 2], yaw_rad: f64, dir_rad: f64) -> Option<f64> {
+    let (c, s) = (yaw_rad.cos(), yaw_rad.sin());
+    let (tx, tz) = (dir_rad.cos(), dir_rad.sin());
+    // u = R x1 with R = Ry(yaw): (c x + s, y, -s x + c)
+    let u = [c * x1[0] + s, x1[1], -s * x1[0] + c];
+    // x2x (u_z + rho tz) = u_x + rho tx ; x2y (u_z + rho tz) = u_y
+    // least squares over both rows: rho * (x2x tz - tx, x2y tz) = (u_x - x2x u_z, u_y - x2y u_z)
+    let a = [x2[0] * tz - tx, x2[1] * tz];
+    let b = [u[0] - x2[0] * u[2], u[1] - x2[1] * u[2]];
+    let den = a[0] * a[0] + a[1] * a[1];
+    (den > 1e-9).then(|| (a[0] * b[0] + a[1] * b[1]) / den)
+}
+
+/// Fits one planar motion (yaw, translation direction) to all view pairs at once: the
+/// six cameras of a scan sit on one spot and turn together, so a true revisit is a
+/// single motion, whereas chance and aliased matches (repeated textures, look-alike
+/// rooms) each fit their own. A correspondence is an inlier when it is within
+/// `threshold` (Sampson, normalised units) of its pair's epipolar geometry and its
+/// relative inverse depth (see [`inverse_depth`]) is at least `min_inverse_depth`:
+/// in front of both cameras, up to a small tolerance for pure rotations. The
+/// translation direction therefore matters modulo 2 pi, not pi. Hypotheses: the given
+/// yaws crossed with the given directions and their opposites (both in the frame of
+/// a pair with zero offsets, near-duplicates merged), then a local grid refinement
+/// around the best; deterministic.
+pub fn joint_planar(
+    pairs: &[PairMatches],
+    yaws: &[f64],
+    dirs: &[f64],
+    threshold: f64,
+    min_inverse_depth: f64,
+) -> Option<JointFit> {
+    if yaws.is_empty() || pairs.iter().all(|p| p.x1.is_empty()) {
+        return None;
+    }
+    let thr = threshold * threshold;
+    let count = |yaw: f64, dir: f64| -> Vec<u32> {
+        pairs
+            .iter()
+            .map(|p| {
+                let (y, d) = (yaw + p.yaw_offset, dir + p.dir_offset);
+                let e = planar_essential(y, d);
+                p.x1.iter()
+                    .zip(&p.x2)
+                    .filter(|(x1, x2)| {
+                        sampson(&e, **x1, **x2) < thr
+                            && inverse_depth(**x1, **x2, y, d)
+                                .is_none_or(|r| r >= min_inverse_depth)
+                    })
+                    .count() as u32
+            })
+            .collect()
+    };
+    type Best = Option<(u32, f64, f64, Vec<u32>)>;
+    let consider = |best: &mut Best, yaw: f64, dir: f64| {
+        let c = count(yaw, dir);
+        let n: u32 = c.iter().sum();
+        if best.as_ref().is_none_or(|b| n > b.0) {
+            *best = Some((n, yaw, dir, c));
+        }
+    };
+    let dedup = |v: &[f64], tol_deg: f64| -> Vec<f64> {
+        let mut out: Vec<f64> = Vec::new();
+        for &x in v {
+            let near = |y: f64| {
+                let d = (x - y).rem_euclid(std::f64::consts::TAU);
+                d.min(std::f64::consts::TAU - d) < tol_deg.to_radians()
+            };
+            if !out.iter().any(|&y| near(y)) {
+                out.push(x);
+            }
+        }
+        out
+    };
+    let yaws = dedup(yaws, 0.5);
+    let mut dirs2: Vec<f64> = dirs
+        .iter()
+        .flat_map(|&d| [d, d + std::f64::consts::PI])
+        .collect();
+    if dirs2.is_empty() {
+        dirs2 = vec![
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            std::f64::consts::PI,
+            -std::f64::consts::FRAC_PI_2,
+        ];
+    }
+    let dirs = dedup(&dirs2, 3.0);
+    let mut best: Best = None;
+    for &y in &yaws {
+        for &d in &dirs {
+            consider(&mut best, y, d);
+        }
+    }
+    // Local refinement: coarse to fine around the best hypothesis.
+    for (dy, dd) in [(2.0f64, 20.0f64), (0.7, 7.0), (0.25, 2.5)] {
+        let (_, y0, d0, _) = best.clone()?;
+        for a in -2..=2 {
+            for b in -2..=2 {
+                if a != 0 || b != 0 {
+                    consider(
+                        &mut best,
+                        y0 + (a as f64 * dy).to_radians(),
+                        d0 + (b as f64 * dd).to_radians(),
+                    );
+                }
+            }
+        }
+    }
+    let (_, yaw_rad, dir_rad, per_pair) = best?;
+    Some(JointFit {
+        yaw_rad,
+        dir_rad,
+        per_pair,
+    })
 }
 
 #[cfg(test)]
@@ -659,5 +852,76 @@ mod planar_tests {
         assert!((fit.yaw_rad - yaw).abs() < 1e-3, "{fit:?}");
         let noise = yaw_rotation(&pa, &rot, &shuffled, &k, &k, 1.0).expect("fit");
         assert!(noise.inliers < 5, "{noise:?}");
+    }
+
+    /// Six view pairs of one scan motion (yaw, direction), pair i seeing the
+    /// direction turned by `-60 i` degrees; `extra` turns pair i's true direction by a
+    /// further `extra * i` (then no single motion explains the scan).
+    fn scan_pairs(yaw: f64, dir: f64, extra: f64) -> Vec<PairMatches> {
+        let mut state = 777u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as f64 / (1u64 << 31) as f64
+        };
+        let (c, s) = (yaw.cos(), yaw.sin());
+        (0..6)
+            .map(|i| {
+                let dir_offset = -(i as f64) * 60f64.to_radians();
+                let d = dir + dir_offset + extra * i as f64;
+                let t = [0.8 * d.cos(), 0.0, 0.8 * d.sin()];
+                let mut pm = PairMatches {
+                    dir_offset,
+                    ..PairMatches::default()
+                };
+                while pm.x1.len() < 30 {
+                    let p = [rnd() * 3.0 - 1.5, rnd() * 2.0 - 1.0, 1.5 + rnd() * 2.5];
+                    let q = [
+                        c * p[0] + s * p[2] + t[0],
+                        p[1],
+                        -s * p[0] + c * p[2] + t[2],
+                    ];
+                    if q[2] < 0.5 {
+                        continue;
+                    }
+                    pm.x1.push([p[0] / p[2], p[1] / p[2]]);
+                    pm.x2.push([q[0] / q[2], q[1] / q[2]]);
+                }
+                pm
+            })
+            .collect()
+    }
+
+    #[test]
+    fn joint_planar_finds_the_one_motion_of_a_scan() {
+        let (yaw, dir) = (0.15f64, 0.7f64);
+        let pairs = scan_pairs(yaw, dir, 0.0);
+        // Rough hypotheses (as per-pair fits give them); the refinement does the rest.
+        // The threshold of the service: 1.5 px at f = 112 px.
+        let fit =
+            joint_planar(&pairs, &[yaw + 0.01], &[dir + 0.05], 1.5 / 112.0, -0.02).expect("fit");
+        assert!(fit.inliers() >= 170, "{fit:?}");
+        assert!(fit.per_pair.iter().all(|&c| c >= 25), "{fit:?}");
+        assert!((fit.yaw_rad - yaw).abs() < 0.01, "{fit:?}");
+        // Every pair moving its own way: one motion explains a pair or two, far below
+        // the 180 of the consistent scan.
+        let pairs = scan_pairs(yaw, dir, 1.3);
+        let dirs: Vec<f64> = (0..6).map(|i| dir + 1.3 * i as f64).collect();
+        let fit = joint_planar(&pairs, &[yaw], &dirs, 1.5 / 112.0, -0.02).expect("fit");
+        assert!(fit.inliers() < 90, "{fit:?}");
+    }
+
+    #[test]
+    fn inverse_depth_is_positive_in_front_and_flips_with_the_direction() {
+        let (yaw, dir) = (-0.2f64, 2.0f64);
+        let pairs = scan_pairs(yaw, dir, 0.0);
+        let p = &pairs[0];
+        for (x1, x2) in p.x1.iter().zip(&p.x2) {
+            let r = inverse_depth(*x1, *x2, yaw, dir).expect("depth");
+            assert!(r > 0.0, "{r}");
+            let back = inverse_depth(*x1, *x2, yaw, dir + std::f64::consts::PI).expect("depth");
+            assert!((back + r).abs() < 1e-9, "{back} {r}");
+        }
     }
 }

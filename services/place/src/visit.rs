@@ -261,7 +261,8 @@ impl Visit {
     }
 }
 
-const CACHE_VERSION: u8 = 1;
+// 2: eight ORB pyramid levels (the descriptors of version 1 had six).
+pub const CACHE_VERSION: u8 = 2;
 
 /// Validates and decodes the six views of `scan`.
 pub fn decode_scan(scan: &Scan, limits: &ImageLimits) -> Result<Vec<RgbImage>, PlaceError> {

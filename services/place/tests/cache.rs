@@ -90,7 +90,10 @@ async fn hit_eviction_recompute_and_the_same_decision() {
         .await
         .expect("get");
     let raw = raw.expect("stored under the prefix");
-    assert!(raw.len() > 1000 && raw[0] == 1, "versioned binary value");
+    assert!(
+        raw.len() > 1000 && raw[0] == navi_place::visit::CACHE_VERSION,
+        "versioned binary value"
+    );
     let ttl_ms: i64 = redis::cmd("PTTL")
         .arg(format!("{prefix}{}", anchor.content_hash))
         .query_async(&mut conn)
