@@ -212,3 +212,62 @@ mod tests {
         }
     }
 }
+
+/// Side of the blocks [`view_signature`] averages over, pixels.
+const SIGNATURE_BLOCK_PX: u32 = 8;
+
+/// Mean absolute difference of two view signatures (grey levels of 255) below which
+/// they show the same view. A forward step of 0.25 m changes a signature by several
+/// levels; sensor noise of standard deviation s changes it by about 0.08 s.
+pub const STILL_VIEW_MAD: f32 = 0.5;
+
+/// Block means of the grey image: a small signature of a view that sensor noise
+/// barely moves, to tell whether the body moved between two frames.
+pub fn view_signature(rgb: &RgbImage) -> Vec<f32> {
+    let b = SIGNATURE_BLOCK_PX;
+    let (bw, bh) = (rgb.width.div_ceil(b), rgb.height.div_ceil(b));
+    let mut sum = vec![0.0f32; (bw * bh) as usize];
+    let mut n = vec![0u32; (bw * bh) as usize];
+    for (i, px) in rgb.data.chunks_exact(3).enumerate() {
+        let (x, y) = (i as u32 % rgb.width, i as u32 / rgb.width);
+        let k = ((y / b) * bw + x / b) as usize;
+        sum[k] += (f32::from(px[0]) + f32::from(px[1]) + f32::from(px[2])) / 3.0;
+        n[k] += 1;
+    }
+    sum.iter()
+        .zip(&n)
+        .map(|(s, c)| s / (*c).max(1) as f32)
+        .collect()
+}
+
+/// Whether two view signatures show the same view (differently sized ones never do).
+pub fn same_view(a: &[f32], b: &[f32]) -> bool {
+    !a.is_empty()
+        && a.len() == b.len()
+        && a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>() / (a.len() as f32)
+            < STILL_VIEW_MAD
+}
+
+#[cfg(test)]
+mod signature_tests {
+    use super::*;
+
+    #[test]
+    fn a_view_is_the_same_as_itself_and_not_as_a_shifted_one() {
+        let (w, h) = (64u32, 48u32);
+        let img = |shift: u32| RgbImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .flat_map(|i| {
+                    let v = ((((i % w) + shift) / 4 % 2) * 200) as u8;
+                    [v, v, v]
+                })
+                .collect(),
+        };
+        let a = view_signature(&img(0));
+        assert!(same_view(&a, &view_signature(&img(0))));
+        assert!(!same_view(&a, &view_signature(&img(4))));
+        assert!(!same_view(&a, &[]));
+    }
+}

@@ -13,7 +13,10 @@ mod image;
 mod memory;
 mod reasoning;
 
-pub use image::{EncodedImage, ImageEncoding, ImageError, ImageLimits, RgbImage, Scan, View};
+pub use image::{
+    EncodedImage, ImageEncoding, ImageError, ImageLimits, RgbImage, STILL_VIEW_MAD, Scan, View,
+    same_view, view_signature,
+};
 pub use memory::{
     AnchorId, Association, AssociationKind, EdgeId, FailureReason, SegmentOutcome, VisitId,
 };

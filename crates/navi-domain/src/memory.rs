@@ -65,6 +65,8 @@ pub enum FailureReason {
     LeftFrame,
     MaxSteps,
     Timeout,
+    /// Motion commands left the view unchanged (a wall ahead, a stalled motor).
+    Blocked,
 }
 
 /// How a motion segment ended.

@@ -113,6 +113,10 @@ pub fn make_policy(
 /// Observed turn steps kept for the estimate.
 const TURN_OBSERVATIONS: usize = 16;
 
+/// Consecutive motion commands after which an unchanged view ends the segment (a
+/// wall in front, a stalled motor: the body is not moving).
+const BLOCKED_AFTER_COMMANDS: u32 = 3;
+
 /// The running segment.
 pub struct SegmentSession {
     tracker: PointTracker,
@@ -126,6 +130,10 @@ pub struct SegmentSession {
     last_bearing_deg: f64,
     turns_seen_deg: Vec<f64>,
     ended: bool,
+    /// Pooled signature of the last frame, and how many commands in a row left it
+    /// unchanged.
+    last_pooled: Vec<f32>,
+    still_commands: u32,
 }
 
 impl SegmentSession {
@@ -158,6 +166,8 @@ impl SegmentSession {
             last_bearing_deg: 0.0,
             turns_seen_deg: Vec::new(),
             ended: false,
+            last_pooled: navi_domain::view_signature(&start.target_view),
+            still_commands: 0,
         };
         if let TrackState::Lost(cause) = first.state {
             let end = s.fail(FailureReason::Lost, cause.to_string());
@@ -275,6 +285,15 @@ impl SegmentSession {
             Some(Action::MoveForward) => MotionHint::Forward,
             Some(Action::Stop) | None => MotionHint::Unknown,
         };
+        let signature = navi_domain::view_signature(rgb);
+        if last.is_some() {
+            if navi_domain::same_view(&signature, &self.last_pooled) {
+                self.still_commands += 1;
+            } else {
+                self.still_commands = 0;
+            }
+        }
+        self.last_pooled = signature;
         let update = self.tracker.step(to_gray(rgb)?, hint)?;
         match update.state {
             TrackState::Exited(Edge::Bottom) => {
@@ -322,6 +341,13 @@ impl SegmentSession {
                 update.point[1]
             );
             return Ok(self.fail(FailureReason::MaxSteps, detail));
+        }
+        if self.still_commands >= BLOCKED_AFTER_COMMANDS {
+            let detail = format!(
+                "{} commands in a row left the view unchanged (point at ({:.1}, {:.1}))",
+                self.still_commands, update.point[0], update.point[1]
+            );
+            return Ok(self.fail(FailureReason::Blocked, detail));
         }
         self.command(seq, rgb, update.point, update.quality, floor_mask)
     }

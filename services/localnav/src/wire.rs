@@ -272,6 +272,7 @@ pub fn failure_reason_to_wire(r: FailureReason) -> v1::FailureReason {
         FailureReason::LeftFrame => v1::FailureReason::LeftFrame,
         FailureReason::MaxSteps => v1::FailureReason::MaxSteps,
         FailureReason::Timeout => v1::FailureReason::Timeout,
+        FailureReason::Blocked => v1::FailureReason::Blocked,
     }
 }
 
@@ -281,6 +282,7 @@ pub fn failure_reason_from_wire(value: i32) -> Result<FailureReason, ConversionE
         Ok(v1::FailureReason::LeftFrame) => Ok(FailureReason::LeftFrame),
         Ok(v1::FailureReason::MaxSteps) => Ok(FailureReason::MaxSteps),
         Ok(v1::FailureReason::Timeout) => Ok(FailureReason::Timeout),
+        Ok(v1::FailureReason::Blocked) => Ok(FailureReason::Blocked),
         Ok(v1::FailureReason::Unspecified) | Err(_) => Err(ConversionError::InvalidEnum {
             field: "failure.reason",
             value,

@@ -126,7 +126,8 @@ async fn the_step_bound_ends_a_segment_that_never_arrives() {
     let point = [target.pixel[0] as f32, target.pixel[1] as f32];
     let view = body.view();
     let mut seg = SegmentClient::open(&mut h.client, start(view.clone(), point, params(3))).await;
-    // A body that does not move: the same frame again and again.
+    // A body that does not move: the same frame again and again. The step bound is
+    // checked before the blocked rule (three still commands), so it wins here.
     let mut commands = 0;
     let end = loop {
         match reply(seg.next().await.expect("ok")) {
@@ -323,4 +324,39 @@ async fn streams_beyond_the_limit_are_refused() {
         .expect_err("second stream is refused");
     assert_eq!(err.code(), tonic::Code::ResourceExhausted);
     drop(first);
+}
+
+#[tokio::test]
+async fn commands_that_change_nothing_end_the_segment_as_blocked() {
+    let mut h = spawn_localnav(LocalNavConfig::default()).await;
+    let (mut body, target) = scene(world(104), TargetKind::Floor, 4);
+    let point = [target.pixel[0] as f32, target.pixel[1] as f32];
+    let view = body.view();
+    let mut seg = SegmentClient::open(&mut h.client, start(view.clone(), point, params(30))).await;
+    // Against a wall: every command gets the same frame back.
+    let mut commands = 0;
+    let end = loop {
+        match reply(seg.next().await.expect("ok")) {
+            Reply::End(o) => break o,
+            Reply::Command(_) => {
+                commands += 1;
+                seg.frame(commands, view.clone()).await;
+            }
+        }
+    };
+    match end {
+        SegmentOutcome::Failure {
+            reason,
+            actions,
+            detail,
+        } => {
+            assert_eq!(reason, FailureReason::Blocked, "{detail}");
+            assert_eq!(
+                actions.len(),
+                3,
+                "ends after three still commands: {detail}"
+            );
+        }
+        other => panic!("expected BLOCKED, got {other:?}"),
+    }
 }
