@@ -73,6 +73,14 @@ impl Cluster {
     /// Clients of services that already run; nothing is spawned.
     pub async fn connect(remote: &Remote) -> anyhow::Result<Cluster> {
         let sim = connect_uri(&remote.environment).await?;
+        let perception = match &remote.perception {
+            Some(uri) => Some(
+                PerceptionClient::new(connect_uri(uri).await?)
+                    .max_decoding_message_size(MAX_MSG)
+                    .max_encoding_message_size(MAX_MSG),
+            ),
+            None => None,
+        };
         Ok(Cluster {
             addrs: Vec::new(),
             env: EnvironmentClient::new(sim.clone()).max_decoding_message_size(MAX_MSG),
@@ -87,15 +95,9 @@ impl Cluster {
                 place: PlaceClient::new(connect_uri(&remote.place).await?)
                     .max_decoding_message_size(MAX_MSG)
                     .max_encoding_message_size(MAX_MSG),
+                perception: perception.clone(),
             },
-            perception: match &remote.perception {
-                Some(uri) => Some(
-                    PerceptionClient::new(connect_uri(uri).await?)
-                        .max_decoding_message_size(MAX_MSG)
-                        .max_encoding_message_size(MAX_MSG),
-                ),
-                None => None,
-            },
+            perception,
             stops: Vec::new(),
         })
     }
@@ -220,6 +222,7 @@ impl Cluster {
             place: PlaceClient::new(channel(find("place")?).await?)
                 .max_decoding_message_size(MAX_MSG)
                 .max_encoding_message_size(MAX_MSG),
+            perception: perception.clone(),
         };
         Ok(Cluster {
             addrs,

@@ -11,6 +11,7 @@ use crate::record::{
 use navi_domain::{Action, AnchorId};
 use navi_proto::v1;
 use navi_proto::v1::local_nav_client::LocalNavClient;
+use navi_proto::v1::perception_client::PerceptionClient;
 use navi_proto::v1::place_client::PlaceClient;
 use navi_proto::v1::reasoning_client::ReasoningClient;
 use std::time::Instant;
@@ -39,6 +40,9 @@ pub struct Services {
     pub reasoning: ReasoningClient<Channel>,
     pub localnav: LocalNavClient<Channel>,
     pub place: PlaceClient<Channel>,
+    /// Floor grounding of the chosen view (FloorMask). Without it the target point
+    /// is straight ahead at `target_row_fraction`.
+    pub perception: Option<PerceptionClient<Channel>>,
 }
 
 /// Loop parameters.
@@ -155,14 +159,56 @@ async fn scan(body: &mut dyn Body, heading: &mut Heading) -> Result<v1::Scan, Ag
     Ok(v1::Scan { views })
 }
 
-/// One motion segment through the local-navigation stream; returns the actions taken,
-/// keyframes, and whether it ended in arrival.
+/// The view signature of a raw frame (`None` for encoded ones, which are not decoded
+/// for this).
+fn signature_of(img: &v1::Image) -> Option<Vec<f32>> {
+    if img.encoding != v1::ImageEncoding::RawRgb8 as i32 {
+        return None;
+    }
+    navi_domain::RgbImage::new(img.width, img.height, img.data.clone())
+        .ok()
+        .map(|rgb| navi_domain::view_signature(&rgb))
+}
+
+/// The actions of a motion that moved the body: a forward step after which the view
+/// did not change went nowhere (a wall), and replaying it on the way back would
+/// carry the body past where it started.
+struct Motion {
+    actions: Vec<Action>,
+    last: Option<Vec<f32>>,
+}
+
+impl Motion {
+    fn new(start: &v1::Image) -> Self {
+        Motion {
+            actions: Vec::new(),
+            last: signature_of(start),
+        }
+    }
+
+    /// Records `action`, which produced `frame`; true when it counts.
+    fn push(&mut self, action: Action, frame: &v1::Image) -> bool {
+        let now = signature_of(frame);
+        let still =
+            matches!((&self.last, &now), (Some(a), Some(b)) if navi_domain::same_view(a, b));
+        self.last = now;
+        if action == Action::MoveForward && still {
+            return false;
+        }
+        self.actions.push(action);
+        true
+    }
+}
+
+/// One motion segment through the local-navigation stream; returns whether it ended
+/// in arrival, every action taken, the actions that moved the body (for the edge),
+/// keyframes (one every four of those), and how it ended.
 async fn execute_local(
     services: &mut Services,
     body: &mut dyn Body,
     cfg: &AgentConfig,
     point: Option<v1::Point2>,
-) -> Result<(bool, Vec<Action>, Vec<v1::Image>, String), AgentError> {
+) -> Result<(bool, Vec<Action>, Vec<Action>, Vec<v1::Image>, String), AgentError> {
     let frame = body.frame().clone();
     let spec = body.spec();
     let point = point
@@ -203,6 +249,7 @@ async fn execute_local(
         .map_err(rpc("localnav"))?
         .into_inner();
     let mut actions = Vec::new();
+    let mut motion = Motion::new(&frame);
     let mut keyframes = vec![frame];
     let mut seq = 0u64;
     loop {
@@ -217,11 +264,17 @@ async fn execute_local(
                     .map_err(|e| AgentError::Protocol(e.to_string()))?;
                 // STOP ends the episode: only the loop may decide that, never a segment.
                 if action == Action::Stop || body.episode_over() {
-                    return Ok((false, actions, keyframes, "segment asked to stop".into()));
+                    return Ok((
+                        false,
+                        actions,
+                        motion.actions,
+                        keyframes,
+                        "segment asked to stop".into(),
+                    ));
                 }
                 let img = body.act(action).await?.clone();
                 actions.push(action);
-                if actions.len() % 4 == 0 {
+                if motion.push(action, &img) && motion.actions.len().is_multiple_of(4) {
                     keyframes.push(img.clone());
                 }
                 seq += 1;
@@ -237,13 +290,23 @@ async fn execute_local(
             }
             Some(v1::segment_response::Msg::Arrival(_)) => {
                 keyframes.push(body.frame().clone());
-                return Ok((true, actions, keyframes, "arrival".into()));
+                return Ok((true, actions, motion.actions, keyframes, "arrival".into()));
             }
             Some(v1::segment_response::Msg::Failure(f)) => {
                 let reason = v1::FailureReason::try_from(f.reason)
                     .map(|r| r.as_str_name().to_lowercase())
                     .unwrap_or_else(|_| "unknown".into());
-                return Ok((false, actions, keyframes, format!("failure: {reason}")));
+                let reason = reason.trim_start_matches("failure_reason_");
+                return Ok((
+                    false,
+                    actions,
+                    motion.actions,
+                    keyframes,
+                    format!(
+                        "failure: {reason} after {} steps ({})",
+                        f.actions_taken, f.detail
+                    ),
+                ));
             }
             None => return Err(AgentError::Protocol("empty localnav reply".into())),
         }
@@ -364,6 +427,10 @@ struct Snapshot {
     /// (anchor, sub-goal index, rejected views).
     rejected: Vec<(String, u32, Vec<u32>)>,
     outcome: EpisodeOutcome,
+    /// The edges of the branch explored since the last commit or return, as (edge
+    /// index in the graph, view chosen at its start), oldest first.
+    #[serde(default)]
+    branch: Vec<(usize, u32)>,
 }
 
 fn b64(bytes: &[u8]) -> String {
@@ -502,6 +569,7 @@ async fn commit_cycle(
     hops_used: u32,
     here: &AnchorId,
     history: &[String],
+    branch: &[(usize, u32)],
     out: &EpisodeOutcome,
 ) -> Result<(), AgentError> {
     let log = std::mem::take(&mut mem.log);
@@ -525,6 +593,7 @@ async fn commit_cycle(
         history: history.to_vec(),
         rejected,
         outcome: out.clone(),
+        branch: branch.to_vec(),
     };
     let record = CycleRecord {
         cycle,
@@ -588,6 +657,282 @@ async fn refine_target(
         r.reason,
     );
     Ok(r.target_point)
+}
+
+/// Grounds every view of a scan on its floor (one FloorMask call for the six). An
+/// unavailable or failing perception service leaves the views ungrounded: the loop
+/// then heads straight ahead, as it does without perception.
+async fn ground_scan(
+    services: &mut Services,
+    scan: &v1::Scan,
+    log: &mut CycleLog,
+) -> Vec<crate::ground::Grounding> {
+    let Some(perception) = services.perception.as_mut() else {
+        return Vec::new();
+    };
+    let images: Vec<v1::Image> = scan.views.iter().filter_map(|v| v.image.clone()).collect();
+    match perception.floor_mask(v1::FloorMaskRequest { images }).await {
+        Ok(r) => {
+            let p = crate::ground::GroundParams::default();
+            let g: Vec<_> = r
+                .into_inner()
+                .masks
+                .iter()
+                .map(|m| crate::ground::floor_point(m, &p))
+                .collect();
+            let blocked = g
+                .iter()
+                .filter(|g| matches!(g, crate::ground::Grounding::Blocked))
+                .count();
+            log.decide(
+                "ground",
+                format!("{blocked} of {} blocked", g.len()),
+                "floor masks",
+            );
+            g
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "floor grounding unavailable");
+            log.decide("ground", "unavailable", e.message().to_string());
+            Vec::new()
+        }
+    }
+}
+
+/// Longest branch kept for backtracking; older edges are forgotten.
+const MAX_BRANCH_EDGES: usize = 8;
+
+fn push_branch(branch: &mut Vec<(usize, u32)>, edge: usize, view: u32) {
+    branch.push((edge, view));
+    if branch.len() > MAX_BRANCH_EDGES {
+        branch.remove(0);
+    }
+}
+
+/// Replays `actions` backwards with turns mirrored: the way back along a segment for
+/// a body that has just turned around.
+async fn replay_back(body: &mut dyn Body, actions: &[Action]) -> Result<(), AgentError> {
+    for a in actions.iter().rev() {
+        if body.episode_over() {
+            break;
+        }
+        body.act(inverse(*a)).await?;
+    }
+    Ok(())
+}
+
+/// Actions of a segment executed before its keyframe `k` (keyframe 0 is the departure
+/// view, then one every four actions, the arrival frame last).
+fn actions_before_keyframe(k: usize, segment_len: usize) -> usize {
+    (4 * k).min(segment_len)
+}
+
+/// Net rotation of `actions` in turn steps, counter-clockwise positive.
+fn rotation_steps(actions: &[Action]) -> i32 {
+    actions
+        .iter()
+        .map(|a| match a {
+            Action::TurnLeft => 1,
+            Action::TurnRight => -1,
+            _ => 0,
+        })
+        .sum()
+}
+
+/// Backtrack along one edge (`from` -> here): face `behind` (turn steps from the base
+/// of the scan taken here: the reverse of the edge's arrival heading) and replay the
+/// segment backwards, scan, and match the scan's view toward the departure direction against
+/// the edge's keyframes (MatchView). A match on a later keyframe means the body is
+/// still part-way along the edge: it replays the rest and scans again, once. No
+/// reliable correspondence ends the recovery there. The return is accepted only on
+/// SAME with `from`; otherwise the stop is placed in the graph as what it is. Returns
+/// the anchor reached and its scan, or `None` when the action budget ran out.
+#[allow(clippy::too_many_arguments)]
+async fn backtrack(
+    body: &mut Recording<'_>,
+    services: &mut Services,
+    heading: &mut Heading,
+    mem: &mut Memory,
+    from: &AnchorId,
+    actions: &[Action],
+    keyframes: &[v1::Image],
+    behind: i32,
+) -> Result<Option<(AnchorId, v1::Scan)>, AgentError> {
+    turn(body, heading, behind).await?;
+    replay_back(body, actions).await?;
+    if body.episode_over() {
+        return Ok(None);
+    }
+    let mut scan_here = scan(body, heading).await?;
+    // The replay undoes the segment's turns, so the body faces opposite its departure
+    // heading and the scan's view 3 (180 deg) looks the way the edge set out.
+    let toward_departure = scan_here.views.get(3).and_then(|v| v.image.clone());
+    let matched = match toward_departure {
+        Some(current) if !keyframes.is_empty() => {
+            let reply = services
+                .place
+                .match_view(v1::MatchViewRequest {
+                    current: Some(current),
+                    keyframes: keyframes
+                        .iter()
+                        .take(64)
+                        .enumerate()
+                        .map(|(i, k)| v1::Keyframe {
+                            index: i as u32,
+                            image: Some(k.clone()),
+                            target_point: None,
+                        })
+                        .collect(),
+                })
+                .await
+                .map_err(rpc("place"))?
+                .into_inner();
+            reply.result
+        }
+        _ => None,
+    };
+    use v1::match_view_response::Result as Mv;
+    match &matched {
+        Some(Mv::Matched(m)) => {
+            let k = m.keyframe_index as usize;
+            let rest = actions_before_keyframe(k, actions.len());
+            mem.log.decide(
+                "match_view",
+                format!("keyframe {k}"),
+                format!(
+                    "{} inliers, quality {:.2}; {rest} of {} segment actions still to undo",
+                    m.inliers,
+                    m.quality,
+                    actions.len()
+                ),
+            );
+            if rest > 0 {
+                // Face the reverse of the heading the edge had at keyframe k (the
+                // scan's base turned by the rotation up to there), undo the rest;
+                // the body then faces the scan's base again.
+                let part = &actions[..rest];
+                turn(body, heading, rotation_steps(part)).await?;
+                replay_back(body, part).await?;
+                if body.episode_over() {
+                    return Ok(None);
+                }
+                scan_here = scan(body, heading).await?;
+            }
+        }
+        Some(Mv::None(n)) => {
+            mem.log.decide(
+                "match_view",
+                "no correspondence",
+                format!("recovery stops here: {}", n.reason),
+            );
+        }
+        None => {}
+    }
+    let (assoc, v) = visit(services, &mut mem.graph, &scan_here).await?;
+    let back_same = matches!(
+        &assoc.decision,
+        Some(v1::associate_response::Decision::Same(s)) if s.anchor_id == from.0
+    );
+    let here = if back_same {
+        from.clone()
+    } else {
+        mem.place(&assoc, v, &scan_here).0
+    };
+    mem.log.decide(
+        "backtrack",
+        if back_same { "same" } else { "elsewhere" },
+        format!("returning to {}", from.0),
+    );
+    Ok(Some((here, scan_here)))
+}
+
+/// What [`out_and_back`] saw.
+#[derive(Debug, Clone)]
+pub struct OutAndBack {
+    /// The return was confirmed: SAME with the start anchor.
+    pub confirmed: bool,
+    /// The decisions of the recovery (match_view, backtrack), in order.
+    pub decisions: Vec<(String, String, String)>,
+}
+
+/// The recovery primitive on its own: anchors the start, walks `forward` steps toward
+/// the view with the most free floor (keyframes as a segment takes them), anchors the far end, then backtracks to the
+/// start as the loop does. For tests and the backtracking evaluation.
+pub async fn out_and_back(
+    body: &mut dyn Body,
+    services: &mut Services,
+    forward: u32,
+) -> Result<OutAndBack, AgentError> {
+    let mut body = Recording {
+        inner: body,
+        actions: Vec::new(),
+    };
+    let body = &mut body;
+    let spec = body.spec();
+    let mut heading = Heading {
+        steps_per_view: (60.0 / spec.turn_step_deg).round().max(1.0) as i32,
+        facing: 0,
+    };
+    let mut mem = Memory {
+        graph: AnchorGraph::default(),
+        log: CycleLog::default(),
+    };
+    let start_scan = scan(body, &mut heading).await?;
+    let (assoc, v) = visit(services, &mut mem.graph, &start_scan).await?;
+    let (start, _) = mem.place(&assoc, v, &start_scan);
+    // Out along the view with the farthest free floor, as a segment would go.
+    let grounded = ground_scan(services, &start_scan, &mut mem.log).await;
+    let view = grounded
+        .iter()
+        .enumerate()
+        .filter_map(|(i, g)| match g {
+            crate::ground::Grounding::Floor { y_px, .. } => Some((i, *y_px)),
+            _ => None,
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i as i32)
+        .unwrap_or(0);
+    let towards = view * heading.steps_per_view;
+    turn(body, &mut heading, towards).await?;
+    let mut motion = Motion::new(body.frame());
+    let mut keyframes = vec![body.frame().clone()];
+    for _ in 0..forward {
+        if body.episode_over() {
+            break;
+        }
+        let img = body.act(Action::MoveForward).await?.clone();
+        if motion.push(Action::MoveForward, &img) && motion.actions.len().is_multiple_of(4) {
+            keyframes.push(img);
+        }
+    }
+    let actions = motion.actions;
+    keyframes.push(body.frame().clone());
+    let far_scan = scan(body, &mut heading).await?;
+    let (assoc, v) = visit(services, &mut mem.graph, &far_scan).await?;
+    let (far, _) = mem.place(&assoc, v, &far_scan);
+    mem.edge(&start, &far, actions.clone(), keyframes.clone());
+    mem.log.decisions.clear();
+    let behind = heading.full() / 2;
+    let reached = backtrack(
+        body,
+        services,
+        &mut heading,
+        &mut mem,
+        &start,
+        &actions,
+        &keyframes,
+        behind,
+    )
+    .await?;
+    Ok(OutAndBack {
+        confirmed: reached.is_some_and(|(a, _)| a == start),
+        decisions: mem
+            .log
+            .decisions
+            .iter()
+            .map(|d| (d.kind.clone(), d.outcome.clone(), d.rationale.clone()))
+            .collect(),
+    })
 }
 
 /// Runs the loop until the terminal sub-goal commits (STOP) or the body's action
@@ -675,6 +1020,7 @@ pub async fn run_episode_with(
         facing: 0,
     };
     let (mut mem, mut out, sub_goals, mut g, mut hops_used, mut here, mut history, mut cycle);
+    let mut branch: Vec<(usize, u32)>;
     let mut current_scan;
     if resume.is_empty() {
         mem = Memory {
@@ -722,6 +1068,7 @@ pub async fn run_episode_with(
         g = 0usize;
         hops_used = 0u32;
         history = Vec::new();
+        branch = Vec::new();
         cycle = 0u32;
         mem.log.decide(
             "start",
@@ -729,7 +1076,7 @@ pub async fn run_episode_with(
             "decomposed",
         );
         commit_cycle(
-            sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out,
+            sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &branch, &out,
         )
         .await?;
     } else {
@@ -748,6 +1095,7 @@ pub async fn run_episode_with(
         hops_used = snap.hops_used;
         here = AnchorId(snap.here);
         history = snap.history;
+        branch = snap.branch;
         cycle = resume.last().map(|r| r.cycle).unwrap_or(0);
         out.resumed += 1;
         // The replay leaves the body where the last committed cycle left it, but the
@@ -782,11 +1130,30 @@ pub async fn run_episode_with(
             .map_err(rpc("reasoning"))?
             .into_inner();
         mem.log.call(&mut out, "rank_views", &ranked.call);
+        let grounded = ground_scan(services, &current_scan, &mut mem.log).await;
+        let open = |v: u32| {
+            !matches!(
+                grounded.get(v as usize),
+                Some(crate::ground::Grounding::Blocked)
+            )
+        };
+        let allowed = |r: &&v1::RankedView| r.view_index < 6 && !excluded.contains(&r.view_index);
+        // The best-ranked view with free floor ahead; when every one is blocked, the
+        // best-ranked view anyway (local navigation turns away from walls).
         let pick = ranked
             .ranked
             .iter()
-            .find(|r| r.view_index < 6 && !excluded.contains(&r.view_index));
+            .filter(allowed)
+            .find(|r| open(r.view_index))
+            .or_else(|| ranked.ranked.iter().find(allowed));
         let view = pick.map(|r| r.view_index).unwrap_or(0);
+        let floor_target = match grounded.get(view as usize) {
+            Some(crate::ground::Grounding::Floor { x_px, y_px }) => Some(v1::Point2 {
+                x_px: *x_px,
+                y_px: *y_px,
+            }),
+            _ => None,
+        };
         mem.log.decide(
             "select",
             format!("view {view}"),
@@ -806,7 +1173,7 @@ pub async fn run_episode_with(
             .await?
         } else {
             turn(body, &mut heading, view as i32 * steps_per_view).await?;
-            None
+            floor_target
         };
         mem.log.time("select", t, 0);
         if body.episode_over() {
@@ -814,7 +1181,8 @@ pub async fn run_episode_with(
         }
         // ExecuteLocal
         let t = Instant::now();
-        let (arrived, actions, keyframes, how) = execute_local(services, body, cfg, point).await?;
+        let (arrived, actions, moved, keyframes, how) =
+            execute_local(services, body, cfg, point).await?;
         mem.log.time("execute", t, actions.len());
         if arrived {
             out.arrivals += 1;
@@ -831,17 +1199,19 @@ pub async fn run_episode_with(
             let line = format!("sub-goal {} view {view} {how}: rejected", sub_goal.index);
             mem.log.decide("move", "rejected", line.clone());
             out.decisions.push(line);
-            if !actions.is_empty() {
+            if !moved.is_empty() {
                 let t = Instant::now();
                 current_scan = scan(body, &mut heading).await?;
                 let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
                 let (to, _) = mem.place(&assoc, v, &current_scan);
-                mem.edge(&here, &to, actions, keyframes);
+                mem.edge(&here, &to, moved, keyframes);
+                push_branch(&mut branch, mem.graph.edges.len() - 1, view);
                 here = to;
                 mem.log.time("anchor", t, 0);
             }
             commit_cycle(
-                sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out,
+                sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &branch,
+                &out,
             )
             .await?;
             continue;
@@ -854,7 +1224,8 @@ pub async fn run_episode_with(
         let (to, kind) = mem.place(&assoc, v, &current_scan);
         mem.log
             .decide("associate", format!("{kind:?}"), to.0.clone());
-        mem.edge(&from, &to, actions.clone(), keyframes);
+        mem.edge(&from, &to, moved, keyframes);
+        push_branch(&mut branch, mem.graph.edges.len() - 1, view);
         here = to;
         mem.log.time("anchor", t, 0);
         let t = Instant::now();
@@ -896,6 +1267,7 @@ pub async fn run_episode_with(
             navi_domain::Verdict::Commit => {
                 out.committed += 1;
                 hops_used = 0;
+                branch.clear();
                 if sub_goal.terminal {
                     body.act(Action::Stop).await?;
                     out.stop_called = true;
@@ -915,46 +1287,55 @@ pub async fn run_episode_with(
                     mem.log
                         .decide("explore", format!("hop {hops_used}"), "within the budget");
                 } else if cfg.hops > 0 {
-                    // Backtrack: undo the segment open-loop (turn around, replay the
-                    // actions mirrored), then accept the return only on SAME with the
-                    // parent anchor.
                     out.backtracks += 1;
                     let t = Instant::now();
                     let before = body.actions.len();
-                    let behind = heading.facing + heading.full() / 2;
-                    turn(body, &mut heading, behind).await?;
-                    for a in actions.iter().rev() {
-                        if body.episode_over() {
+                    // Back along the branch, newest edge first, as long as every
+                    // return is confirmed; each start's direction is rejected there.
+                    // The first edge back starts from the scan just taken on arrival;
+                    // each later one from the scan at the return, whose base is the
+                    // reverse of the departure heading of the edge just undone.
+                    let mut behind = heading.full() / 2;
+                    while let Some((e, start_view)) = branch.pop() {
+                        let Some(edge) = mem.graph.edges.get(e) else {
+                            break;
+                        };
+                        let (parent, acts, kfs) = (
+                            edge.from.clone(),
+                            edge.actions.clone(),
+                            edge.keyframes.clone(),
+                        );
+                        mem.graph.reject(&parent, sub_goal.index, start_view);
+                        let Some((to, scan)) = backtrack(
+                            body,
+                            services,
+                            &mut heading,
+                            &mut mem,
+                            &parent,
+                            &acts,
+                            &kfs,
+                            behind,
+                        )
+                        .await?
+                        else {
+                            break;
+                        };
+                        behind = -(start_view as i32) * heading.steps_per_view;
+                        let confirmed = to == parent;
+                        here = to;
+                        current_scan = scan;
+                        if !confirmed {
                             break;
                         }
-                        body.act(inverse(*a)).await?;
                     }
-                    if !body.episode_over() {
-                        current_scan = scan(body, &mut heading).await?;
-                        let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
-                        let back_same = matches!(
-                            &assoc.decision,
-                            Some(v1::associate_response::Decision::Same(s)) if s.anchor_id == from.0
-                        );
-                        if back_same {
-                            here = from.clone();
-                        } else {
-                            let (to, _) = mem.place(&assoc, v, &current_scan);
-                            here = to;
-                        }
-                        mem.log.decide(
-                            "backtrack",
-                            if back_same { "same" } else { "elsewhere" },
-                            format!("returning to {}", from.0),
-                        );
-                    }
+                    branch.clear();
                     hops_used = 0;
                     mem.log.time("backtrack", t, body.actions.len() - before);
                 }
             }
         }
         commit_cycle(
-            sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &out,
+            sink, body, &mut mem, cycle, &sub_goals, g, hops_used, &here, &history, &branch, &out,
         )
         .await?;
         if stop {

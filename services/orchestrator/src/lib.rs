@@ -10,6 +10,7 @@
 pub mod agent;
 pub mod body;
 pub mod graph;
+pub mod ground;
 pub mod jpeg;
 pub mod record;
 pub mod report;

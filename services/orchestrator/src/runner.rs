@@ -1,7 +1,7 @@
 //! The episode runner: opens an Environment session, runs the loop on it, and only
 //! then asks the Evaluator how it went. The loop itself never sees the Evaluator.
 
-use crate::agent::{AgentConfig, EpisodeOutcome, Services, run_episode};
+use crate::agent::{AgentConfig, EpisodeOutcome, Services};
 use crate::body::EnvironmentBody;
 use navi_proto::v1;
 use navi_proto::v1::environment_client::EnvironmentClient;
@@ -65,69 +65,19 @@ pub fn summarise(results: &[EpisodeResult]) -> Summary {
     }
 }
 
-/// Runs one episode end to end and scores it.
+/// Runs one episode end to end and scores it, recording nothing.
 pub async fn run_one(
     env: EnvironmentClient<Channel>,
-    mut eval: EvaluatorClient<Channel>,
-    mut services: Services,
+    eval: EvaluatorClient<Channel>,
+    services: Services,
     split: &str,
     episode_id: &str,
     cfg: &AgentConfig,
 ) -> EpisodeResult {
-    let started = Instant::now();
-    let mut result = EpisodeResult {
-        episode_id: episode_id.to_string(),
-        success: false,
-        oracle_success: false,
-        ne_m: f64::NAN,
-        spl: 0.0,
-        ndtw: 0.0,
-        path_length_m: 0.0,
-        actions: 0,
-        wall_time_s: 0.0,
-        outcome: EpisodeOutcome::default(),
-        error: None,
-    };
-    let (mut body, session) = match EnvironmentBody::reset(env.clone(), split, episode_id).await {
-        Ok(b) => b,
-        Err(e) => {
-            result.error = Some(e.to_string());
-            return result;
-        }
-    };
-    match run_episode(&mut body, &mut services, cfg).await {
-        Ok(o) => result.outcome = o,
-        Err(e) => result.error = Some(e.to_string()),
-    }
-    match eval
-        .episode_metrics(v1::EpisodeMetricsRequest {
-            session_id: session.clone(),
-        })
+    let mut sink = crate::record::NoSink;
+    run_one_recorded(env, eval, services, split, episode_id, cfg, &mut sink, &[])
         .await
-    {
-        Ok(m) => {
-            let m = m.into_inner();
-            result.success = m.success;
-            result.oracle_success = m.oracle_success;
-            result.ne_m = m.distance_to_goal_m;
-            result.spl = m.spl;
-            result.ndtw = m.ndtw;
-            result.path_length_m = m.path_length_m;
-            result.actions = m.steps;
-        }
-        Err(e) => result.error = Some(format!("evaluator: {e}")),
-    }
-    let mut env = env;
-    if let Err(e) = env
-        .close(v1::CloseRequest {
-            session_id: session,
-        })
-        .await
-    {
-        tracing::warn!(error = %e, "closing the session failed");
-    }
-    result.wall_time_s = started.elapsed().as_secs_f64();
-    result
+        .result
 }
 
 /// A scored episode and what the evaluator saw of it. The trajectory is evaluator
@@ -144,9 +94,9 @@ pub struct RecordedEpisode {
 /// an interrupted attempt and starts the episode over.
 pub const LOOP_RESUMES: bool = true;
 
-/// Like [`run_one`], but every cycle goes to `sink`, an interrupted run is resumed
-/// from `resume` (the committed cycles of this episode, in order; empty for a fresh
-/// start), and the evaluator's trajectory is fetched with the metrics.
+/// Runs one episode and scores it: every cycle goes to `sink`, an interrupted run is
+/// resumed from `resume` (the committed cycles of this episode, in order; empty for a
+/// fresh start), and the evaluator's trajectory is fetched with the metrics.
 #[allow(clippy::too_many_arguments)]
 pub async fn run_one_recorded(
     env: EnvironmentClient<Channel>,
@@ -182,7 +132,7 @@ pub async fn run_one_recorded(
             };
         }
     };
-    // The single call site of the loop for stored runs (sweep workers).
+    // The runner's single call site of the loop.
     match crate::agent::run_episode_with(&mut body, &mut services, cfg, sink, resume).await {
         Ok(o) => result.outcome = o,
         Err(e) => result.error = Some(e.to_string()),

@@ -113,7 +113,7 @@ pub struct EmulatorConfig {
 impl Default for EmulatorConfig {
     fn default() -> Self {
         EmulatorConfig {
-            model: "navi-vlm-emulator".into(),
+            model: crate::rules::emulator_model_id(),
             latencies: Latencies::default(),
             latency_scale: 0.0,
             latency_jitter: 0.2,

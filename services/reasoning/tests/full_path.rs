@@ -634,7 +634,10 @@ async fn the_emulator_speaks_plain_openai() {
         .json()
         .await
         .expect("json");
-    assert_eq!(models["data"][0]["id"], "navi-vlm-emulator");
+    assert_eq!(
+        models["data"][0]["id"],
+        navi_reasoning::rules::emulator_model_id()
+    );
     let reply: serde_json::Value = http
         .post(format!("{}/chat/completions", emu.base_url))
         .json(&serde_json::json!({"model": "m", "messages": [{"role": "user", "content": "hi"}]}))

@@ -5,6 +5,16 @@
 
 pub mod decompose;
 
+/// Revision of navi-rules' answers. Bump it whenever a change can alter an answer:
+/// the VLM emulator's default model id carries it, and response-cache keys include
+/// the model id, so cached answers of older rules are never served for newer ones.
+pub const REVISION: u32 = 2;
+
+/// The emulator's default model id, `navi-vlm-emulator-r<REVISION>`.
+pub fn emulator_model_id() -> String {
+    format!("navi-vlm-emulator-r{REVISION}")
+}
+
 pub use decompose::{ClauseOutcome, ClauseTrace, Decomposition, decompose, decompose_traced};
 
 use crate::error::ReasoningError;
@@ -346,9 +356,11 @@ pub fn verify(
         rationale: format!("navi-rules: {rationale}"),
     };
     if association == AssociationKind::Ambiguous {
+        // Not a reason to turn back either: an ambiguous stop is one the graph cannot
+        // tell from another; the sub-goal goes on from here.
         return v(
-            Verdict::Uncertain,
-            "the place is ambiguous, which never advances the instruction".into(),
+            Verdict::Intermediate,
+            "the place is ambiguous, which never advances the instruction; going on".into(),
         );
     }
     let perceived = evidence
@@ -624,7 +636,11 @@ mod tests {
         };
         let g = goal(Direction::None, "sink");
         let cases = [
-            (AssociationKind::Ambiguous, Some(&sig), Verdict::Uncertain),
+            (
+                AssociationKind::Ambiguous,
+                Some(&sig),
+                Verdict::Intermediate,
+            ),
             (AssociationKind::New, Some(&sig), Verdict::Commit),
             (AssociationKind::Same, Some(&sig), Verdict::Intermediate),
             (AssociationKind::New, None, Verdict::Uncertain),
@@ -689,7 +705,7 @@ mod tests {
         assert_eq!(v(&enter, AssociationKind::Same, &outside), Verdict::Wrong);
         assert_eq!(
             v(&enter, AssociationKind::Ambiguous, &inside),
-            Verdict::Uncertain
+            Verdict::Intermediate
         );
         let mut exit = enter.clone();
         exit.completion = CompletionType::RoomExit;
