@@ -6,6 +6,8 @@
 #                             and start Postgres and Redis when they are not running
 #   bash tools/dev.sh demo    setup, then the main job (`navi demo`)
 #   bash tools/dev.sh test    setup, then fmt, clippy and the whole test suite
+#   bash tools/dev.sh onnxruntime   only the ONNX Runtime library into .navi/ (the
+#                             container build uses this, see deploy/docker/Dockerfile)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -106,6 +108,9 @@ case "$cmd" in
   setup)
     setup
     ;;
+  onnxruntime)
+    setup_ort
+    ;;
   demo)
     setup
     cd "$ROOT"
@@ -121,6 +126,6 @@ case "$cmd" in
     cargo test --workspace
     ;;
   *)
-    sed -n '2,10p' "$0"
+    sed -n '2,12p' "$0"
     ;;
 esac

@@ -1,5 +1,8 @@
-//! The `navi` command's library side: the in-process cluster the demo and the tests
-//! start. The binary (`src/main.rs`) parses arguments and prints.
+//! The `navi` command's library side: its argument definitions, the in-process
+//! cluster the demo and the tests start, sweeps and health checks. The binary
+//! (`src/main.rs`) dispatches and prints.
 
+pub mod cli;
 pub mod cluster;
+pub mod health;
 pub mod sweep;

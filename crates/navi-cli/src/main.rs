@@ -1,161 +1,12 @@
 //! `navi`: the command line of Navi. Every subcommand prints a human summary, or one
 //! JSON document with `--json` for machines.
 
+use navi_cli::cli::{AgentArgs, Bench, Cli, Command, Eval};
 use navi_cli::cluster;
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
+use clap::Parser;
 use prost::Message;
-
-#[derive(Parser)]
-#[command(
-    name = "navi",
-    version,
-    about = "Navi: RGB-only zero-shot vision-and-language navigation"
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Subcommand)]
-enum Command {
-    /// The main job: starts every service in this process (each on its own gRPC
-    /// port), runs val_unseen episodes of the built-in benchmark through them with
-    /// navi-rules answering over the OpenAI protocol (the VLM emulator), and prints
-    /// SR / OSR / NE / SPL.
-    Demo {
-        #[arg(long, default_value_t = 10)]
-        episodes: usize,
-        #[command(flatten)]
-        agent: AgentArgs,
-    },
-    /// Runs the episodes of an R2R-CE file (gzipped or not) through the in-process
-    /// cluster; scenes the built-in simulator cannot build are reported per episode.
-    Run {
-        /// R2R-CE file to run in the in-process cluster.
-        #[arg(long, conflicts_with = "environment")]
-        episodes: Option<std::path::PathBuf>,
-        /// Split to run on the environment (built-in: train, val_seen, val_unseen).
-        #[arg(long)]
-        split: Option<String>,
-        /// Use running services instead of starting them: gRPC URLs of each.
-        #[arg(long, requires_all = ["reasoning", "localnav", "place"])]
-        environment: Option<String>,
-        #[arg(long)]
-        reasoning: Option<String>,
-        #[arg(long)]
-        localnav: Option<String>,
-        #[arg(long)]
-        place: Option<String>,
-        /// Perception gRPC URL (optional).
-        #[arg(long, requires = "environment")]
-        perception: Option<String>,
-        /// At most this many episodes, in file order.
-        #[arg(long, default_value_t = 1000)]
-        limit: usize,
-        #[command(flatten)]
-        agent: AgentArgs,
-    },
-    /// Runs a sweep: episodes x backbones x hop budgets as durable jobs in a store
-    /// (default: SQLite under .navi/), here and in any `navi worker`; prints the
-    /// per-backbone x configuration table and writes the report.
-    Sweep(navi_cli::sweep::SweepArgs),
-    /// Joins a sweep as a worker (its own process) until the sweep is finished.
-    Worker(navi_cli::sweep::WorkerArgs),
-    /// Writes a sweep's report (JSON, Markdown, self-contained HTML) from the store.
-    Report(navi_cli::sweep::ReportArgs),
-    /// Benchmarks that print figures.
-    Bench {
-        #[command(subcommand)]
-        what: Bench,
-    },
-    /// Evaluations that print figures.
-    Eval {
-        #[command(subcommand)]
-        what: Eval,
-    },
-    /// Lists every gRPC service and method of the navi.v1 contracts.
-    Services {
-        #[arg(long)]
-        json: bool,
-    },
-}
-
-/// The real R2R-CE instructions shipped beside the repository.
-const OPENNAV: &str = "../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz";
-
-#[derive(Subcommand)]
-enum Bench {
-    /// Per-step latency of a motion segment (decode + track + policy + stream round
-    /// trip) at 224x224 through the real LocalNav gRPC stream: `p50_ms`, `p99_ms`.
-    Localnav {
-        #[arg(long, default_value_t = 2000)]
-        steps: usize,
-        #[arg(long)]
-        json: bool,
-    },
-    /// Latency of Detect for six 224x224 views on one core (one worker, one ONNX
-    /// intra-op thread) with the shipped navi-seg model: end to end over gRPC, the
-    /// backend call, and the model alone (`p50_ms`, `p95_ms`, `p99_ms`).
-    Perception {
-        #[arg(long, default_value_t = 200)]
-        iters: usize,
-        /// navi-seg model directory (default: assets/navi-seg).
-        #[arg(long)]
-        model_dir: Option<std::path::PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
-}
-
-#[derive(Subcommand)]
-enum Eval {
-    /// Motion segments in the built-in simulator through the real LocalNav service:
-    /// arrival rate, distance gap and lateral error.
-    Localnav {
-        #[arg(long, default_value_t = 200)]
-        segments: usize,
-        #[arg(long, default_value_t = 7)]
-        seed: u64,
-        #[arg(long)]
-        json: bool,
-    },
-    /// Place association on val_unseen revisit pairs (true revisits within 1 m at any
-    /// heading, look-alike rooms, neighbours > 3 m apart): accuracy, precision,
-    /// recall and F1 for SAME, and the AMBIGUOUS rate.
-    Place {
-        #[arg(long, default_value_t = 500)]
-        pairs: usize,
-        #[arg(long, default_value_t = 2026)]
-        seed: u64,
-        #[arg(long)]
-        json: bool,
-    },
-    /// navi-seg on rendered val_unseen views: mIoU (key `miou`) over floor, wall, door
-    /// and the object classes present, per-class IoU (ceiling and void reported, not
-    /// averaged), pixel accuracy and room-type accuracy.
-    Perception {
-        #[arg(long, default_value_t = 330)]
-        images: usize,
-        #[arg(long, default_value_t = 2026)]
-        seed: u64,
-        /// navi-seg model directory (default: assets/navi-seg).
-        #[arg(long)]
-        model_dir: Option<std::path::PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
-    /// navi-rules decomposition over an R2R-CE file: sub-goal, entity, direction and
-    /// coverage statistics (key `instructions`: how many were read).
-    Decompose {
-        /// R2R-CE episode file, gzipped or not.
-        #[arg(long, default_value = OPENNAV)]
-        episodes: std::path::PathBuf,
-        #[arg(long)]
-        json: bool,
-    },
-}
 
 #[derive(serde::Serialize)]
 struct ServiceInfo {
@@ -233,27 +84,6 @@ fn print_report(report: &serde_json::Value, json: bool) -> anyhow::Result<()> {
         None => println!("{report}"),
     }
     Ok(())
-}
-
-/// Agent and output options shared by `navi demo` and `navi run`.
-#[derive(clap::Args)]
-struct AgentArgs {
-    /// Exploration budget (outward hops); 0 is the paper's "no graph" ablation.
-    #[arg(long, default_value_t = 1)]
-    hops: u32,
-    /// `emulator` (OpenAI protocol) or `navi-rules` (in-process rules).
-    #[arg(long, default_value = "emulator")]
-    backbone: String,
-    #[arg(long, default_value_t = 4)]
-    concurrency: usize,
-    /// Where the JSON report goes.
-    #[arg(long, default_value = ".navi/reports")]
-    report_dir: std::path::PathBuf,
-    #[arg(long)]
-    json: bool,
-    /// Refine each pick over -30/0/+30 views, which also gives the target point.
-    #[arg(long)]
-    refine: bool,
 }
 
 /// What `navi demo` and `navi run` share.
@@ -417,18 +247,27 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    // A health check runs every few seconds: no telemetry, no exporter.
+    if let Command::Health(args) = cli.command {
+        return tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?
+            .block_on(navi_cli::health::run(args));
+    }
+    // One runtime for the whole command: the OTLP exporter (NAVI_OTLP_ENDPOINT) needs
+    // a Tokio runtime when it is built and for as long as it exports.
+    let rt = runtime()?;
+    let _runtime = rt.enter();
     let _telemetry = telemetry()?;
     match cli.command {
+        Command::Health(_) => Ok(()),
         Command::Services { json } => print_services(json),
-        Command::Sweep(args) => runtime()?.block_on(navi_cli::sweep::sweep(args)),
-        Command::Worker(args) => runtime()?.block_on(navi_cli::sweep::worker(args)),
-        Command::Report(args) => runtime()?.block_on(navi_cli::sweep::report(args)),
+        Command::Sweep(args) => rt.block_on(navi_cli::sweep::sweep(args)),
+        Command::Worker(args) => rt.block_on(navi_cli::sweep::worker(args)),
+        Command::Report(args) => rt.block_on(navi_cli::sweep::report(args)),
         Command::Bench {
             what: Bench::Localnav { steps, json },
         } => {
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .enable_all()
-                .build()?;
             let report = rt
                 .block_on(navi_localnav::bench(steps))
                 .context("localnav bench")?;
@@ -442,9 +281,6 @@ fn main() -> anyhow::Result<()> {
                     json,
                 },
         } => {
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .enable_all()
-                .build()?;
             let report = rt
                 .block_on(navi_localnav::evaluate_segments(segments, seed))
                 .context("localnav evaluation")?;
@@ -464,9 +300,6 @@ fn main() -> anyhow::Result<()> {
                     json,
                 },
         } => {
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .enable_all()
-                .build()?;
             let report = rt
                 .block_on(navi_perception::bench(model_dir.as_deref(), iters))
                 .context("perception bench")?;
@@ -492,16 +325,13 @@ fn main() -> anyhow::Result<()> {
                 .with_context(|| format!("decomposing {}", episodes.display()))?;
             print_report(&report, json)
         }
-        Command::Demo { episodes, agent } => tokio::runtime::Builder::new_multi_thread()
-            .enable_all()
-            .build()?
-            .block_on(run_episodes(RunArgs {
-                dataset: None,
-                split: None,
-                remote: None,
-                episodes,
-                agent,
-            })),
+        Command::Demo { episodes, agent } => rt.block_on(run_episodes(RunArgs {
+            dataset: None,
+            split: None,
+            remote: None,
+            episodes,
+            agent,
+        })),
         Command::Run {
             episodes,
             split,
@@ -512,26 +342,23 @@ fn main() -> anyhow::Result<()> {
             perception,
             limit,
             agent,
-        } => tokio::runtime::Builder::new_multi_thread()
-            .enable_all()
-            .build()?
-            .block_on(run_episodes(RunArgs {
-                dataset: episodes,
-                split,
-                remote: match (environment, reasoning, localnav, place) {
-                    (Some(environment), Some(reasoning), Some(localnav), Some(place)) => {
-                        Some(cluster::Remote {
-                            environment,
-                            reasoning,
-                            localnav,
-                            place,
-                            perception,
-                        })
-                    }
-                    _ => None,
-                },
-                episodes: limit,
-                agent,
-            })),
+        } => rt.block_on(run_episodes(RunArgs {
+            dataset: episodes,
+            split,
+            remote: match (environment, reasoning, localnav, place) {
+                (Some(environment), Some(reasoning), Some(localnav), Some(place)) => {
+                    Some(cluster::Remote {
+                        environment,
+                        reasoning,
+                        localnav,
+                        place,
+                        perception,
+                    })
+                }
+                _ => None,
+            },
+            episodes: limit,
+            agent,
+        })),
     }
 }

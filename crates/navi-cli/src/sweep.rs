@@ -34,8 +34,9 @@ pub struct SweepArgs {
     /// `navi worker` processes).
     #[arg(long, default_value_t = 4)]
     pub workers: usize,
-    /// Store URL: postgres://... or sqlite://PATH.
-    #[arg(long, default_value = DEFAULT_STORE)]
+    /// Store URL: postgres://... or sqlite://PATH (default: NAVI_DATABASE_URL, else
+    /// the embedded SQLite store).
+    #[arg(long, env = "NAVI_DATABASE_URL", hide_env_values = true, default_value = DEFAULT_STORE)]
     pub store: String,
     /// Use running services instead of starting them:
     /// `environment=URL,reasoning=URL,localnav=URL,place=URL[,perception=URL]`.
@@ -73,10 +74,15 @@ pub struct LeaseArgs {
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct WorkerArgs {
-    /// The sweep to work on.
+    /// The sweep to work on; without it, every unfinished sweep of the store (the
+    /// oldest with queued jobs first), waiting for new ones until stopped.
     #[arg(long)]
-    pub sweep: i64,
-    #[arg(long, default_value = DEFAULT_STORE)]
+    pub sweep: Option<i64>,
+    /// Without `--sweep`: how often to look for work when there is none.
+    #[arg(long, default_value_t = 5_000)]
+    pub poll_ms: u64,
+    /// Store URL (default: NAVI_DATABASE_URL, else the embedded SQLite store).
+    #[arg(long, env = "NAVI_DATABASE_URL", hide_env_values = true, default_value = DEFAULT_STORE)]
     pub store: String,
     /// Episodes run at once.
     #[arg(long, default_value_t = 2)]
@@ -96,7 +102,8 @@ pub struct WorkerArgs {
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReportArgs {
     pub sweep_id: i64,
-    #[arg(long, default_value = DEFAULT_STORE)]
+    /// Store URL (default: NAVI_DATABASE_URL, else the embedded SQLite store).
+    #[arg(long, env = "NAVI_DATABASE_URL", hide_env_values = true, default_value = DEFAULT_STORE)]
     pub store: String,
     /// Folder for report.json, report.md and report.html.
     #[arg(long)]
@@ -116,6 +123,20 @@ pub struct Setup {
     pub max_actions: Option<u32>,
     /// `--cluster` of the sweep, when it ran on running services.
     pub cluster: Option<String>,
+}
+
+/// A store URL fit for output: its password (from NAVI_DATABASE_URL, say) replaced.
+pub fn shown(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_string();
+    };
+    match rest.split_once('@') {
+        Some((userinfo, host)) if userinfo.contains(':') => {
+            let user = userinfo.split(':').next().unwrap_or("");
+            format!("{scheme}://{user}:***@{host}")
+        }
+        _ => url.to_string(),
+    }
 }
 
 /// Parses `environment=URL,reasoning=URL,localnav=URL,place=URL[,perception=URL]`.
@@ -192,10 +213,10 @@ fn worker_config(id: String, sweep: i64, concurrency: usize, lease: &LeaseArgs) 
     }
 }
 
+/// SIGINT or SIGTERM (what Kubernetes and Docker send before killing a container):
+/// the worker hands its jobs in flight back to the queue.
 async fn shutdown_signal() {
-    if tokio::signal::ctrl_c().await.is_err() {
-        std::future::pending::<()>().await;
-    }
+    navi_service::shutdown_signal().await;
 }
 
 /// `navi sweep`.
@@ -230,7 +251,7 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     cfg.check()?;
     let store = navi_store::open(&args.store)
         .await
-        .with_context(|| format!("opening the store {}", args.store))?;
+        .with_context(|| format!("opening the store {}", shown(&args.store)))?;
     let cluster = cluster_for(&setup, None).await?;
     let mut env = cluster.env.clone();
     let list = env
@@ -285,13 +306,14 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         .await
         .context("creating the sweep")?;
     if args.workers == 0 {
-        let out = serde_json::json!({ "sweep_id": id, "jobs": jobs, "store": args.store });
+        let out = serde_json::json!({ "sweep_id": id, "jobs": jobs, "store": shown(&args.store) });
         if args.json {
             println!("{}", serde_json::to_string_pretty(&out)?);
         } else {
             println!(
                 "sweep {id}: {jobs} jobs queued in {}; run `navi worker --sweep {id} --store {}`",
-                args.store, args.store
+                shown(&args.store),
+                shown(&args.store)
             );
         }
         return Ok(());
@@ -315,7 +337,7 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "sweep_id": id,
-                "store": args.store,
+                "store": shown(&args.store),
                 "jobs": jobs,
                 "progress": report.progress,
                 "worker": worker_report,
@@ -335,29 +357,130 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `navi worker`: joins a sweep until it is finished.
-pub async fn worker(args: WorkerArgs) -> anyhow::Result<()> {
-    let store = navi_store::open(&args.store)
-        .await
-        .with_context(|| format!("opening the store {}", args.store))?;
-    let sweep = store.sweep(args.sweep).await?;
-    let setup: Setup = serde_json::from_value(sweep.config.clone())
-        .with_context(|| format!("sweep {} was not made by `navi sweep`", args.sweep))?;
+/// Runs one worker on `sweep` until the sweep is finished or `shutdown` resolves.
+async fn work_on(
+    store: &std::sync::Arc<dyn navi_store::Store>,
+    sweep: i64,
+    args: &WorkerArgs,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<WorkerReport> {
+    let row = store.sweep(sweep).await?;
+    let setup: Setup = serde_json::from_value(row.config.clone())
+        .with_context(|| format!("sweep {sweep} was not made by `navi sweep`"))?;
     let id = args
         .worker_id
         .clone()
         .unwrap_or_else(|| format!("worker-{}", std::process::id()));
-    let cfg = worker_config(id, args.sweep, args.concurrency, &args.lease);
+    let cfg = worker_config(id, sweep, args.concurrency, &args.lease);
     cfg.check()?;
     let cluster = cluster_for(&setup, args.cluster.as_deref()).await?;
     let worker = Worker::new(
-        store,
+        store.clone(),
         cluster.env.clone(),
         cluster.eval.clone(),
         cluster.services.clone(),
         cfg,
     )?;
-    let report: WorkerReport = worker.run(shutdown_signal()).await?;
+    Ok(worker.run(shutdown).await?)
+}
+
+/// The sweep a long-running worker takes next: the oldest with queued jobs, else the
+/// oldest with running ones (whose leases may expire and be taken over); `skip`ped
+/// ones (a recent failure) wait.
+async fn next_sweep(
+    store: &dyn navi_store::Store,
+    skip: &std::collections::HashMap<i64, std::time::Instant>,
+) -> anyhow::Result<Option<i64>> {
+    let mut sweeps = store.sweeps(1000).await?;
+    sweeps.sort_by_key(|s| s.id);
+    let mut running = None;
+    let now = std::time::Instant::now();
+    for s in sweeps {
+        if skip.get(&s.id).is_some_and(|until| *until > now) {
+            continue;
+        }
+        let p = store.progress(s.id).await?;
+        if p.queued > 0 {
+            return Ok(Some(s.id));
+        }
+        if p.running > 0 && running.is_none() {
+            running = Some(s.id);
+        }
+    }
+    Ok(running)
+}
+
+/// `navi worker` without `--sweep`: sweep after sweep until SIGINT / SIGTERM.
+async fn follow(
+    store: std::sync::Arc<dyn navi_store::Store>,
+    args: &WorkerArgs,
+) -> anyhow::Result<WorkerReport> {
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        shutdown_signal().await;
+        let _ = stop_tx.send(true);
+    });
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        // An error means the sender is gone, which only happens after the signal.
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let mut total = WorkerReport {
+        worker_id: args
+            .worker_id
+            .clone()
+            .unwrap_or_else(|| format!("worker-{}", std::process::id())),
+        ..WorkerReport::default()
+    };
+    let poll = Duration::from_millis(args.poll_ms.max(100));
+    // A sweep this worker failed on (its setup, its services) waits a minute.
+    let mut skip = std::collections::HashMap::new();
+    while !*stop_rx.borrow() {
+        match next_sweep(store.as_ref(), &skip).await {
+            Ok(Some(sweep)) => {
+                tracing::info!(sweep, "working on sweep");
+                match work_on(&store, sweep, args, stopped(stop_rx.clone())).await {
+                    Ok(r) => {
+                        total.claimed += r.claimed;
+                        total.completed += r.completed;
+                        total.resumed += r.resumed;
+                        total.already_recorded += r.already_recorded;
+                        total.lost += r.lost;
+                        total.released += r.released;
+                    }
+                    Err(e) => {
+                        tracing::warn!(sweep, error = %e, "worker stopped on the sweep");
+                        skip.insert(sweep, std::time::Instant::now() + Duration::from_secs(60));
+                    }
+                }
+            }
+            Ok(None) => {
+                tokio::select! {
+                    () = tokio::time::sleep(poll) => {}
+                    () = stopped(stop_rx.clone()) => {}
+                }
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "looking for work failed");
+                tokio::select! {
+                    () = tokio::time::sleep(poll) => {}
+                    () = stopped(stop_rx.clone()) => {}
+                }
+            }
+        }
+    }
+    Ok(total)
+}
+
+/// `navi worker`: joins a sweep until it is finished, or (without `--sweep`) every
+/// sweep of the store until stopped.
+pub async fn worker(args: WorkerArgs) -> anyhow::Result<()> {
+    let store = navi_store::open(&args.store)
+        .await
+        .with_context(|| format!("opening the store {}", shown(&args.store)))?;
+    let report = match args.sweep {
+        Some(sweep) => work_on(&store, sweep, &args, shutdown_signal()).await?,
+        None => follow(store, &args).await?,
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -378,7 +501,7 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<()> {
 pub async fn report(args: ReportArgs) -> anyhow::Result<()> {
     let store = navi_store::open(&args.store)
         .await
-        .with_context(|| format!("opening the store {}", args.store))?;
+        .with_context(|| format!("opening the store {}", shown(&args.store)))?;
     let report = navi_orchestrator::report::build(store.as_ref(), args.sweep_id).await?;
     let dir = args
         .out

@@ -5,7 +5,8 @@
 //! [`Section`], which records every key it reads; [`Section::finish`] then rejects
 //! any variable of that section that nobody read, so a typo fails at start instead of
 //! being ignored. [`EnvSource::check_known`] rejects `NAVI_*` variables that belong to
-//! no section at all. Errors name the variable.
+//! no section at all, and [`EnvSource::check_scope`] those of sections the binary
+//! does not read (deployment checks use it). Errors name the variable.
 
 use crate::secret::Secret;
 use std::cell::RefCell;
@@ -136,6 +137,42 @@ impl EnvSource {
         }
         Ok(())
     }
+
+    /// Rejects `NAVI_*` variables that one binary never reads: anything but the
+    /// globals and the variables of `sections` (that binary's own). [`check_known`]
+    /// accepts every known section, which a config file shared by several services
+    /// needs; a deployment that gives one service another's variable (say
+    /// `NAVI_SIM_SEED` on the place container) has made a mistake only this sees.
+    ///
+    /// [`check_known`]: EnvSource::check_known
+    pub fn check_scope(&self, sections: &[&str]) -> Result<(), ConfigError> {
+        self.check_known()?;
+        for var in self.vars.keys() {
+            if GLOBALS.contains(&var.as_str()) {
+                continue;
+            }
+            let rest = &var["NAVI_".len()..];
+            let mine = sections
+                .iter()
+                .any(|s| rest.strip_prefix(s).is_some_and(|r| r.starts_with('_')));
+            if !mine {
+                let scope = if sections.is_empty() {
+                    "only the globals".to_string()
+                } else {
+                    sections
+                        .iter()
+                        .map(|s| format!("NAVI_{s}_*"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                };
+                return Err(ConfigError::Unknown {
+                    var: var.clone(),
+                    hint: format!(" for this binary, which reads {scope} and the globals"),
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 fn parse_file(path: &Path) -> Result<BTreeMap<String, String>, ConfigError> {
@@ -241,6 +278,13 @@ impl Section<'_> {
     pub fn millis(&self, key: &str, default: Duration) -> Result<Duration, ConfigError> {
         let ms: u64 = self.get(key, default.as_millis() as u64)?;
         Ok(Duration::from_millis(ms))
+    }
+
+    /// Marks `key` as read without parsing it here: for settings another parser
+    /// reads (a clap argument with `env = "NAVI_..."`), so that [`Section::finish`]
+    /// still rejects every other variable of the section.
+    pub fn accept(&self, key: &str) {
+        self.var(key);
     }
 
     pub fn secret(&self, key: &str) -> Option<Secret> {
@@ -425,6 +469,35 @@ mod tests {
             .check_known()
             .expect_err("unknown");
         assert!(err.to_string().contains("NAVI_LOGS"));
+    }
+
+    #[test]
+    fn a_binary_accepts_only_its_own_sections() {
+        let s = src(&[
+            ("NAVI_LOG", "info"),
+            ("NAVI_REDIS_URL", "redis://r"),
+            ("NAVI_PLACE_WORKERS", "2"),
+        ]);
+        assert!(s.check_scope(&["PLACE"]).is_ok());
+        let err = s.check_scope(&["SIM"]).expect_err("place var on sim");
+        assert!(err.to_string().contains("NAVI_PLACE_WORKERS"), "{err}");
+        assert!(err.to_string().contains("NAVI_SIM_*"), "{err}");
+        let err = s.check_scope(&[]).expect_err("only globals");
+        assert!(err.to_string().contains("NAVI_PLACE_WORKERS"), "{err}");
+        // a prefix of a section name is not the section
+        let err = src(&[("NAVI_SIMX_A", "1")])
+            .check_scope(&["SIM"])
+            .expect_err("unknown");
+        assert!(err.to_string().contains("NAVI_SIMX_A"), "{err}");
+    }
+
+    #[test]
+    fn accepted_keys_pass_finish() {
+        let s = src(&[("NAVI_EMULATOR_SEED", "7"), ("NAVI_EMULATOR_SEDE", "7")]);
+        let section = s.section("EMULATOR");
+        section.accept("SEED");
+        let err = section.finish().expect_err("typo");
+        assert!(err.to_string().contains("NAVI_EMULATOR_SEDE"), "{err}");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! `navi-vlm-emulator --listen ADDR`: an OpenAI chat-completions server answering
 //! the Navi prompts with navi-rules, with latency, faults, rate limits and noise.
 
-use clap::Parser;
+use clap::{CommandFactory, Parser};
 use navi_reasoning::emulator::{Emulator, EmulatorConfig, Fault, Latencies, serve};
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -16,7 +16,7 @@ struct Args {
     #[arg(long, env = "NAVI_EMULATOR_LISTEN", default_value = "127.0.0.1:8088")]
     listen: SocketAddr,
     /// Model id reported by /v1/models and in answers.
-    #[arg(long, env = "NAVI_EMULATOR_MODEL", default_value = "navi-vlm-emulator")]
+    #[arg(long, env = "NAVI_EMULATOR_MODEL", default_value_t = navi_reasoning::rules::emulator_model_id())]
     model: String,
     /// Multiplies the per-prompt latencies (0 = answer at once, 1 = the paper's).
     #[arg(long, env = "NAVI_EMULATOR_LATENCY_SCALE", default_value_t = 0.0)]
@@ -69,6 +69,29 @@ struct Args {
     /// Perception backend to ask (empty: the server's default).
     #[arg(long, env = "NAVI_EMULATOR_PERCEPTION_BACKEND", default_value = "")]
     perception_backend: String,
+    /// Check the arguments and the NAVI_* environment, print `config ok` and exit
+    /// without serving (deployment checks).
+    #[arg(long)]
+    check_config: bool,
+}
+
+/// Settings come from clap (`env = "NAVI_EMULATOR_*"`); any other `NAVI_EMULATOR_*`
+/// variable, or one of another service's section, would be silently ignored: refuse
+/// them as every service does.
+fn check_env(src: &navi_service::EnvSource) -> anyhow::Result<()> {
+    src.check_scope(&["EMULATOR"])?;
+    let section = src.section("EMULATOR");
+    for arg in Args::command().get_arguments() {
+        if let Some(key) = arg
+            .get_env()
+            .and_then(|v| v.to_str())
+            .and_then(|v| v.strip_prefix("NAVI_EMULATOR_"))
+        {
+            section.accept(key);
+        }
+    }
+    section.finish()?;
+    Ok(())
 }
 
 #[tokio::main]
@@ -91,8 +114,13 @@ async fn main() -> anyhow::Result<()> {
         a.latency_scale >= 0.0,
         "--latency-scale must not be negative"
     );
-    let global =
-        navi_service::GlobalConfig::from_source(&navi_service::EnvSource::from_process()?)?;
+    let src = navi_service::EnvSource::from_process()?;
+    check_env(&src)?;
+    let global = navi_service::GlobalConfig::from_source(&src)?;
+    if a.check_config {
+        println!("config ok");
+        return Ok(());
+    }
     let _telemetry = navi_service::telemetry::init(&global, "navi-vlm-emulator")?;
     let cfg = EmulatorConfig {
         model: a.model,
