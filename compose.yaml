@@ -232,7 +232,7 @@ services:
       NAVI_REASONING_BACKBONES: "emulator"
       NAVI_BACKBONE_EMULATOR_KIND: "openai"
       NAVI_BACKBONE_EMULATOR_BASE_URL: "http://vlm-emulator:8088/v1"
-      NAVI_BACKBONE_EMULATOR_MODEL: "navi-vlm-emulator-r2"
+      NAVI_BACKBONE_EMULATOR_MODEL: "navi-vlm-emulator-r6"
     expose:
       - "50056"
     healthcheck:

@@ -156,6 +156,20 @@ pub enum Eval {
         #[arg(long)]
         json: bool,
     },
+    /// Return to an anchor (the paper's backtracking evaluation): walk out along the
+    /// most open view, come back with the loop's backtracking; return success within
+    /// `--radius-m`, return error, SAME confirmation and MatchView correspondence rates.
+    Backtrack {
+        #[arg(long, default_value_t = 50)]
+        episodes: usize,
+        /// Forward steps out (0.25 m each on the built-in simulator).
+        #[arg(long, default_value_t = 12)]
+        forward: u32,
+        #[arg(long, default_value_t = 1.0)]
+        radius_m: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// navi-rules decomposition over an R2R-CE file: sub-goal, entity, direction and
     /// coverage statistics (key `instructions`: how many were read).
     Decompose {

@@ -2,6 +2,7 @@
 //! cluster the demo and the tests start, sweeps and health checks. The binary
 //! (`src/main.rs`) dispatches and prints.
 
+pub mod backtrack_eval;
 pub mod cli;
 pub mod cluster;
 pub mod health;

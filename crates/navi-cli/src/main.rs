@@ -319,6 +319,22 @@ fn main() -> anyhow::Result<()> {
             print_report(&report, json)
         }
         Command::Eval {
+            what:
+                Eval::Backtrack {
+                    episodes,
+                    forward,
+                    radius_m,
+                    json,
+                },
+        } => {
+            let report = rt
+                .block_on(navi_cli::backtrack_eval::evaluate(
+                    episodes, forward, radius_m,
+                ))
+                .context("backtracking evaluation")?;
+            print_report(&report, json)
+        }
+        Command::Eval {
             what: Eval::Decompose { episodes, json },
         } => {
             let report = navi_reasoning::decompose_report(&episodes)

@@ -260,7 +260,9 @@ mod signature_tests {
             height: h,
             data: (0..w * h)
                 .flat_map(|i| {
-                    let v = ((((i % w) + shift) / 4 % 2) * 200) as u8;
+                    // Stripes as wide as a signature block: a half-block shift
+                    // changes every block mean by half the stripe contrast.
+                    let v = ((((i % w) + shift) / 8 % 2) * 200) as u8;
                     [v, v, v]
                 })
                 .collect(),

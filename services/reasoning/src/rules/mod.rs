@@ -8,7 +8,7 @@ pub mod decompose;
 /// Revision of navi-rules' answers. Bump it whenever a change can alter an answer:
 /// the VLM emulator's default model id carries it, and response-cache keys include
 /// the model id, so cached answers of older rules are never served for newer ones.
-pub const REVISION: u32 = 2;
+pub const REVISION: u32 = 6;
 
 /// The emulator's default model id, `navi-vlm-emulator-r<REVISION>`.
 pub fn emulator_model_id() -> String {
@@ -336,6 +336,33 @@ pub fn place_room(evidence: &[ViewEvidence]) -> Option<(String, f32)> {
         .map(|(r, n)| (r, n as f32 / evidence.len().max(1) as f32))
 }
 
+/// Furniture that only one room type has, by the perception model's class names: a
+/// bed says bedroom more reliably than a room-type head that sees a wall.
+const ROOM_FURNISHINGS: [(&str, &[&str]); 9] = [
+    ("bedroom", &["bed", "wardrobe"]),
+    ("kitchen", &["stove", "fridge", "counter"]),
+    ("bathroom", &["toilet", "bathtub"]),
+    ("living_room", &["sofa", "tv", "coffee_table"]),
+    ("dining_room", &["dining_table"]),
+    ("laundry", &["washing_machine"]),
+    ("office", &["desk"]),
+    ("library", &["bookshelf"]),
+    ("stairs_landing", &["stairs"]),
+];
+/// Views that must show a room type's own furniture for it to count as that room.
+const FURNISHING_VIEWS: usize = 2;
+
+/// In how many views the furniture only `room` has is visible.
+fn furnishing_views(room: &str, evidence: &[ViewEvidence]) -> usize {
+    let Some((_, things)) = ROOM_FURNISHINGS.iter().find(|(r, _)| *r == room) else {
+        return 0;
+    };
+    evidence
+        .iter()
+        .filter(|e| e.objects.iter().any(|o| things.contains(&o.as_str())))
+        .count()
+}
+
 /// A detection of the query counts as "reached" from this fraction of the image.
 const REACH_AREA: f32 = 0.015;
 /// ... and as "stop at it" from this fraction.
@@ -385,9 +412,11 @@ fn verify_from_evidence(
         .as_ref()
         .map(|(r, s)| format!("{r} ({:.0} % of views)", s * 100.0))
         .unwrap_or_else(|| "unknown".into());
+    let furnished = |r: &str| furnishing_views(r, evidence) >= FURNISHING_VIEWS;
     let in_room = |r: &str| {
         here.as_ref()
             .is_some_and(|(h, s)| h == r && *s >= ROOM_SHARE)
+            || furnished(r)
     };
     let miss = |why: String| {
         if association == AssociationKind::Same {
@@ -407,7 +436,10 @@ fn verify_from_evidence(
                 return Some(if in_room(t) {
                     (
                         Verdict::Commit,
-                        format!("scene labels place this in {here_name}, the sub-goal's {t}"),
+                        format!(
+                            "scene labels place this in {here_name}, the sub-goal's {t}; {} views show its furniture",
+                            furnishing_views(t, evidence)
+                        ),
                     )
                 } else {
                     miss(format!("scene labels say {here_name}, not {t}"))
@@ -538,9 +570,11 @@ fn verify_from_description(
             Verdict::Intermediate,
             "a new place, but its description does not show the sub-goal's target".into(),
         ),
+        // Nothing can check this target: waiting for evidence that never comes would
+        // spend the episode, so arrival completes it, and says so.
         (None, false) => v(
-            Verdict::Uncertain,
-            "no perception evidence and no place description to check the target against".into(),
+            Verdict::Commit,
+            "nothing to check the target against (no evidence, no place description): complete on arrival, unverified".into(),
         ),
     }
 }
@@ -643,7 +677,7 @@ mod tests {
             ),
             (AssociationKind::New, Some(&sig), Verdict::Commit),
             (AssociationKind::Same, Some(&sig), Verdict::Intermediate),
-            (AssociationKind::New, None, Verdict::Uncertain),
+            (AssociationKind::New, None, Verdict::Commit),
         ];
         for (a, s, want) in cases {
             assert_eq!(verify(&g, a, s, &[]).verdict, want, "{a:?}");
@@ -707,6 +741,17 @@ mod tests {
             v(&enter, AssociationKind::Ambiguous, &inside),
             Verdict::Intermediate
         );
+        // The room head says hallway, but two views show a bed: the bedroom.
+        let mut furnished = outside.clone();
+        furnished[0].objects = vec!["bed".into()];
+        furnished[1].objects = vec!["lamp".into(), "wardrobe".into()];
+        assert_eq!(v(&enter, AssociationKind::New, &furnished), Verdict::Commit);
+        furnished[1].objects = vec!["lamp".into()];
+        assert_eq!(
+            v(&enter, AssociationKind::New, &furnished),
+            Verdict::Intermediate,
+            "one view with a bed is not enough"
+        );
         let mut exit = enter.clone();
         exit.completion = CompletionType::RoomExit;
         exit.entities = vec!["the bedroom".into()];
@@ -740,9 +785,12 @@ mod tests {
         assert_eq!(v(&seen(0.9, 0.08)), Verdict::Commit);
         assert_eq!(v(&seen(0.9, 0.005)), Verdict::Intermediate);
         assert_eq!(v(&seen(0.2, 0.08)), Verdict::Intermediate);
-        // A query perception does not know falls back on the description.
+        // A query perception does not know falls back on the description; with none,
+        // nothing can check it, and arrival completes it (saying so).
         let unmapped = vec![ViewEvidence::default(); 6];
-        assert_eq!(v(&unmapped), Verdict::Uncertain);
+        let r = verify(&g, AssociationKind::New, None, &unmapped);
+        assert_eq!(r.verdict, Verdict::Commit);
+        assert!(r.rationale.contains("unverified"), "{}", r.rationale);
     }
 
     #[test]
