@@ -32,6 +32,7 @@ pub async fn evaluate(
     .await?;
     let (mut errors, mut walked) = (Vec::new(), Vec::new());
     let (mut confirmed, mut corresponded, mut failed) = (0usize, 0usize, Vec::new());
+    let mut rows = Vec::new();
     for i in 0..episodes {
         let id = i.to_string();
         let (mut body, session) =
@@ -69,6 +70,13 @@ pub async fn evaluate(
         };
         errors.push(planar(a, b));
         walked.push(t.poses.iter().map(|p| planar(a, p)).fold(0.0, f64::max));
+        rows.push(serde_json::json!({
+            "episode_id": id,
+            "return_error_m": planar(a, b),
+            "walked_out_m": walked.last(),
+            "confirmed": r.confirmed,
+            "decisions": r.decisions.iter().map(|d| format!("{}: {} ({})", d.0, d.1, d.2)).collect::<Vec<_>>(),
+        }));
         confirmed += usize::from(r.confirmed);
         corresponded += usize::from(
             r.decisions
@@ -96,6 +104,7 @@ pub async fn evaluate(
         "confirmed_rate": confirmed as f64 / n,
         "correspondence_rate": corresponded as f64 / n,
         "errors": failed,
+        "per_episode": rows,
         "wall_s": started.elapsed().as_secs_f64(),
     }))
 }

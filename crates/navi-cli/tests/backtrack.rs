@@ -1,78 +1,43 @@
-//! Backtracking on its own, through the real services: walk out two metres, anchor
-//! the far end, come back along the edge (turn around, replay, MatchView against the
-//! edge's keyframes, BuildVisit + Associate). The evaluator, which the loop never
-//! sees, says where the body ended up.
-
-use navi_cli::cluster::{Cluster, ClusterOptions};
-use navi_orchestrator::body::EnvironmentBody;
-use navi_proto::v1;
+//! Backtracking on its own, through the real services (`navi eval backtrack`): walk
+//! out two metres along the most open view, anchor the far end, come back along the
+//! edge (turn around, replay, MatchView against the edge's keyframes, BuildVisit +
+//! Associate). The evaluator, which the loop never sees, says where the body ended.
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn out_and_back_returns_to_the_start_and_confirms_it() {
-    let cluster = Cluster::start(ClusterOptions {
-        sim: navi_sim::SimConfig {
-            episodes_per_split: 3,
-            max_actions: 400,
-            ..navi_sim::SimConfig::default()
-        },
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-    })
-    .await
-    .expect("cluster");
-    let mut confirmed = 0;
-    for id in ["0", "1", "2"] {
-        let (mut body, session) = EnvironmentBody::reset(cluster.env.clone(), "val_unseen", id)
-            .await
-            .expect("reset");
-        let mut services = cluster.services.clone();
-        let r = navi_orchestrator::agent::out_and_back(&mut body, &mut services, 8)
-            .await
-            .expect("out and back");
-        let kinds: Vec<&str> = r.decisions.iter().map(|d| d.0.as_str()).collect();
-        assert!(
-            kinds.contains(&"match_view") && kinds.contains(&"backtrack"),
-            "episode {id}: the recovery matched keyframes and decided: {:?}",
-            r.decisions
-        );
-        let t = cluster
-            .eval
-            .clone()
-            .trajectory(v1::TrajectoryRequest {
-                session_id: session.clone(),
-            })
-            .await
-            .expect("trajectory")
-            .into_inner();
-        let (a, b) = (
-            t.poses.first().expect("start"),
-            t.poses.last().expect("end"),
-        );
-        let moved_out = t
-            .poses
+    let r = navi_cli::backtrack_eval::evaluate(3, 8, 0.5)
+        .await
+        .expect("evaluation");
+    assert_eq!(r["episodes"], 3, "{r:#}");
+    assert!(
+        r["errors"].as_array().is_some_and(|e| e.is_empty()),
+        "{r:#}"
+    );
+    for row in r["per_episode"].as_array().expect("rows") {
+        let decisions: Vec<&str> = row["decisions"]
+            .as_array()
+            .expect("decisions")
             .iter()
-            .map(|p| ((p.x_m - a.x_m).powi(2) + (p.z_m - a.z_m).powi(2)).sqrt())
-            .fold(0.0f64, f64::max);
-        let back = ((b.x_m - a.x_m).powi(2) + (b.z_m - a.z_m).powi(2)).sqrt();
+            .filter_map(|d| d.as_str())
+            .collect();
         assert!(
-            back < 0.5,
-            "episode {id}: ended {back:.2} m from the start (walked out {moved_out:.2} m); {:?}",
-            r.decisions
+            decisions.iter().any(|d| d.starts_with("match_view"))
+                && decisions.iter().any(|d| d.starts_with("backtrack")),
+            "the recovery matched keyframes and decided: {row:#}"
         );
-        if r.confirmed {
-            confirmed += 1;
-        } else {
-            assert!(
-                r.decisions
+        let back = row["return_error_m"].as_f64().expect("error");
+        assert!(back < 0.5, "ended {back:.2} m from the start: {row:#}");
+        let confirmed = row["confirmed"].as_bool().expect("confirmed");
+        assert!(
+            confirmed
+                || decisions
                     .iter()
-                    .any(|d| d.0 == "backtrack" && d.1 == "elsewhere"),
-                "an unconfirmed return is recorded as such: {:?}",
-                r.decisions
-            );
-        }
+                    .any(|d| d.starts_with("backtrack: elsewhere")),
+            "an unconfirmed return is recorded as such: {row:#}"
+        );
     }
     assert!(
-        confirmed >= 2,
-        "place association confirms most exact returns ({confirmed} of 3)"
+        r["confirmed_rate"].as_f64().expect("rate") >= 0.66,
+        "place association confirms most exact returns: {r:#}"
     );
 }
