@@ -6,7 +6,7 @@
 use navi_store::{CycleDetail, JobStatus, TestDatabase, test_admin_url};
 use std::collections::HashSet;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 /// Kills its processes when dropped, so a failing test leaves nothing behind.
@@ -21,17 +21,8 @@ impl Drop for Procs {
     }
 }
 
-fn navi(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_navi"));
-    // Test-only variables are not settings of the command.
-    for (k, _) in std::env::vars() {
-        if k.starts_with("NAVI_") {
-            c.env_remove(k);
-        }
-    }
-    c.env("NAVI_LOG", "warn").args(args).stdin(Stdio::null());
-    c
-}
+mod common;
+use common::navi;
 
 fn log_file(name: &str) -> (PathBuf, std::fs::File) {
     let p = std::env::temp_dir().join(format!("navi-sweep-kill-{}-{name}.log", std::process::id()));
@@ -71,30 +62,7 @@ async fn a_killed_workers_jobs_are_resumed_by_another_and_each_has_one_result() 
         .expect("fresh database");
     let url = db.url();
     // 3 episodes x hops {0, 1}, short episodes: 6 jobs of a couple of seconds each.
-    let out = navi(&[
-        "sweep",
-        "--store",
-        &url,
-        "--backbones",
-        "navi-rules",
-        "--hops",
-        "0,1",
-        "--limit",
-        "3",
-        "--max-actions",
-        "80",
-        "--workers",
-        "0",
-        "--json",
-    ])
-    .output()
-    .expect("navi sweep");
-    assert!(
-        out.status.success(),
-        "navi sweep: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let created: serde_json::Value = serde_json::from_slice(&out.stdout).expect("sweep json");
+    let created = common::queue_sweep(&url, "0,1", "3", "80");
     let sweep_id = created["sweep_id"].as_i64().expect("sweep id");
     assert_eq!(created["jobs"], 6);
     let store = navi_store::open(&url).await.expect("store");

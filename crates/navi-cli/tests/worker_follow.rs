@@ -5,44 +5,14 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn navi(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_navi"));
-    for (k, _) in std::env::vars() {
-        if k.starts_with("NAVI_") {
-            c.env_remove(k);
-        }
-    }
-    c.env("NAVI_LOG", "warn").args(args).stdin(Stdio::null());
-    c
-}
+mod common;
+use common::navi;
 
 /// Queues a sweep of `limit` episodes x hops 0 (`--workers 0`); its id.
 fn queue(store: &str, limit: &str) -> i64 {
-    let out = navi(&[
-        "sweep",
-        "--store",
-        store,
-        "--backbones",
-        "navi-rules",
-        "--hops",
-        "0",
-        "--limit",
-        limit,
-        "--max-actions",
-        "60",
-        "--workers",
-        "0",
-        "--json",
-    ])
-    .output()
-    .expect("navi sweep");
-    assert!(
-        out.status.success(),
-        "navi sweep: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-    v["sweep_id"].as_i64().expect("sweep id")
+    common::queue_sweep(store, "0", limit, "60")["sweep_id"]
+        .as_i64()
+        .expect("sweep id")
 }
 
 async fn wait_finished(store: &dyn navi_store::Store, sweep: i64) {

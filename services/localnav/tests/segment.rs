@@ -119,25 +119,37 @@ async fn a_point_turned_away_from_leaves_the_frame() {
     }
 }
 
+/// A body that does not move (against a wall): every command gets the start view
+/// back. The commands answered, and how the segment ended.
+async fn against_a_wall(
+    h: &mut LocalNavHandle,
+    view: v1::Image,
+    point: [f32; 2],
+    max_steps: u32,
+) -> (u64, SegmentOutcome) {
+    let mut seg =
+        SegmentClient::open(&mut h.client, start(view.clone(), point, params(max_steps))).await;
+    let mut commands = 0;
+    loop {
+        match reply(seg.next().await.expect("ok")) {
+            Reply::End(o) => return (commands, o),
+            Reply::Command(_) => {
+                commands += 1;
+                seg.frame(commands, view.clone()).await;
+            }
+        }
+    }
+}
+
 #[tokio::test]
 async fn the_step_bound_ends_a_segment_that_never_arrives() {
     let mut h = spawn_localnav(LocalNavConfig::default()).await;
     let (mut body, target) = scene(world(104), TargetKind::Floor, 4);
     let point = [target.pixel[0] as f32, target.pixel[1] as f32];
     let view = body.view();
-    let mut seg = SegmentClient::open(&mut h.client, start(view.clone(), point, params(3))).await;
-    // A body that does not move: the same frame again and again. The step bound is
-    // checked before the blocked rule (three still commands), so it wins here.
-    let mut commands = 0;
-    let end = loop {
-        match reply(seg.next().await.expect("ok")) {
-            Reply::End(o) => break o,
-            Reply::Command(_) => {
-                commands += 1;
-                seg.frame(commands, view.clone()).await;
-            }
-        }
-    };
+    // The step bound is checked before the blocked rule (three still commands), so
+    // it wins here.
+    let (commands, end) = against_a_wall(&mut h, view, point, 3).await;
     assert_eq!(commands, 3);
     match end {
         SegmentOutcome::Failure {
@@ -332,18 +344,7 @@ async fn commands_that_change_nothing_end_the_segment_as_blocked() {
     let (mut body, target) = scene(world(104), TargetKind::Floor, 4);
     let point = [target.pixel[0] as f32, target.pixel[1] as f32];
     let view = body.view();
-    let mut seg = SegmentClient::open(&mut h.client, start(view.clone(), point, params(30))).await;
-    // Against a wall: every command gets the same frame back.
-    let mut commands = 0;
-    let end = loop {
-        match reply(seg.next().await.expect("ok")) {
-            Reply::End(o) => break o,
-            Reply::Command(_) => {
-                commands += 1;
-                seg.frame(commands, view.clone()).await;
-            }
-        }
-    };
+    let (_, end) = against_a_wall(&mut h, view, point, 30).await;
     match end {
         SegmentOutcome::Failure {
             reason,
