@@ -109,6 +109,7 @@ services:
       NAVI_LOG: "info"
       NAVI_OTLP_ENDPOINT: "http://otel-collector:4317"
       NAVI_SIM_LISTEN: "0.0.0.0:50061"
+      NAVI_SIM_METRICS_LISTEN: "0.0.0.0:9464"
       NAVI_SIM_MAX_MESSAGE_BYTES: "67108864"
       NAVI_SIM_MAX_SESSIONS: "512"
     expose:
@@ -131,6 +132,7 @@ services:
       NAVI_LOG: "info"
       NAVI_OTLP_ENDPOINT: "http://otel-collector:4317"
       NAVI_PERCEPTION_LISTEN: "0.0.0.0:50052"
+      NAVI_PERCEPTION_METRICS_LISTEN: "0.0.0.0:9464"
       NAVI_PERCEPTION_MAX_MESSAGE_BYTES: "67108864"
       NAVI_PERCEPTION_MODEL_DIR: "/app/assets/navi-seg"
       NAVI_PERCEPTION_WORKERS: "2"
@@ -155,6 +157,7 @@ services:
       NAVI_LOG: "info"
       NAVI_OTLP_ENDPOINT: "http://otel-collector:4317"
       NAVI_LOCALNAV_LISTEN: "0.0.0.0:50054"
+      NAVI_LOCALNAV_METRICS_LISTEN: "0.0.0.0:9464"
       NAVI_LOCALNAV_MAX_MESSAGE_BYTES: "67108864"
     expose:
       - "50054"
@@ -177,6 +180,7 @@ services:
       NAVI_OTLP_ENDPOINT: "http://otel-collector:4317"
       NAVI_REDIS_URL: "redis://redis:6379"
       NAVI_PLACE_LISTEN: "0.0.0.0:50064"
+      NAVI_PLACE_METRICS_LISTEN: "0.0.0.0:9464"
       NAVI_PLACE_MAX_MESSAGE_BYTES: "67108864"
     expose:
       - "50064"
@@ -227,6 +231,7 @@ services:
       NAVI_OTLP_ENDPOINT: "http://otel-collector:4317"
       NAVI_REDIS_URL: "redis://redis:6379"
       NAVI_REASONING_LISTEN: "0.0.0.0:50056"
+      NAVI_REASONING_METRICS_LISTEN: "0.0.0.0:9464"
       NAVI_REASONING_MAX_MESSAGE_BYTES: "67108864"
       NAVI_REASONING_PERCEPTION_URL: "http://perception:50052"
       NAVI_REASONING_BACKBONES: "emulator"
@@ -263,6 +268,8 @@ services:
       - "environment=http://sim:50061,reasoning=http://reasoning:50056,localnav=http://localnav:50054,place=http://place:50064,perception=http://perception:50052"
       - "--concurrency"
       - "4"
+      - "--metrics-listen"
+      - "0.0.0.0:9464"
     environment:
       NAVI_LOG: "info"
       NAVI_OTLP_ENDPOINT: "http://otel-collector:4317"

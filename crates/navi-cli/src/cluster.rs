@@ -23,12 +23,12 @@ pub struct ClusterOptions {
 
 pub struct Cluster {
     pub addrs: Vec<(&'static str, SocketAddr)>,
-    pub env: EnvironmentClient<tonic::transport::Channel>,
-    pub eval: EvaluatorClient<tonic::transport::Channel>,
+    pub env: EnvironmentClient<navi_service::runner::Channel>,
+    pub eval: EvaluatorClient<navi_service::runner::Channel>,
     pub services: Services,
     /// Perception, when it runs: in-process only when the shipped navi-seg model is
     /// present (assets/navi-seg), remote when a URL is given.
-    pub perception: Option<PerceptionClient<tonic::transport::Channel>>,
+    pub perception: Option<PerceptionClient<navi_service::runner::Channel>>,
     stops: Vec<oneshot::Sender<()>>,
 }
 
@@ -46,7 +46,7 @@ async fn listener() -> anyhow::Result<(tokio::net::TcpListener, SocketAddr)> {
     Ok((l, a))
 }
 
-async fn channel(addr: SocketAddr) -> anyhow::Result<tonic::transport::Channel> {
+async fn channel(addr: SocketAddr) -> anyhow::Result<navi_service::runner::Channel> {
     connect_uri(&format!("http://{addr}")).await
 }
 
@@ -62,9 +62,8 @@ pub struct Remote {
     pub perception: Option<String>,
 }
 
-async fn connect_uri(uri: &str) -> anyhow::Result<tonic::transport::Channel> {
-    navi_service::runner::endpoint(uri)?
-        .connect()
+async fn connect_uri(uri: &str) -> anyhow::Result<navi_service::runner::Channel> {
+    navi_service::runner::connect(uri)
         .await
         .with_context(|| format!("connecting to {uri}"))
 }
@@ -145,7 +144,7 @@ impl Cluster {
             .map(|(_, a)| format!("http://{a}"));
         let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match &perception_url {
             Some(url) => std::sync::Arc::new(navi_reasoning::perception::PerceptionEvidence::new(
-                navi_service::runner::endpoint(url)?.connect_lazy(),
+                navi_service::runner::connect_lazy(url)?,
                 "",
                 MAX_MSG,
             )),
@@ -204,11 +203,9 @@ impl Cluster {
         let perception = match find("perception") {
             // The service loads its model before it serves: connect lazily.
             Ok(a) => Some(
-                PerceptionClient::new(
-                    navi_service::runner::endpoint(&format!("http://{a}"))?.connect_lazy(),
-                )
-                .max_decoding_message_size(MAX_MSG)
-                .max_encoding_message_size(MAX_MSG),
+                PerceptionClient::new(navi_service::runner::connect_lazy(&format!("http://{a}"))?)
+                    .max_decoding_message_size(MAX_MSG)
+                    .max_encoding_message_size(MAX_MSG),
             ),
             Err(_) => None,
         };

@@ -95,6 +95,10 @@ pub struct WorkerArgs {
     pub cluster: Option<String>,
     #[command(flatten)]
     pub lease: LeaseArgs,
+    /// Serve Prometheus metrics (`GET /metrics`) on this address: episodes running
+    /// and finished, the sweep's jobs by state, and every in-process service's RPCs.
+    #[arg(long, env = "NAVI_WORKER_METRICS_LISTEN")]
+    pub metrics_listen: Option<std::net::SocketAddr>,
     #[arg(long)]
     pub json: bool,
 }
@@ -217,6 +221,15 @@ fn worker_config(id: String, sweep: i64, concurrency: usize, lease: &LeaseArgs) 
 /// the worker hands its jobs in flight back to the queue.
 async fn shutdown_signal() {
     navi_service::shutdown_signal().await;
+}
+
+/// Stops a background task when dropped.
+struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
+
+impl<T> Drop for AbortOnDrop<T> {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
 }
 
 /// `navi sweep`.
@@ -474,6 +487,15 @@ async fn follow(
 /// `navi worker`: joins a sweep until it is finished, or (without `--sweep`) every
 /// sweep of the store until stopped.
 pub async fn worker(args: WorkerArgs) -> anyhow::Result<()> {
+    let _metrics = match args.metrics_listen {
+        Some(addr) => Some(AbortOnDrop(
+            navi_service::metrics::spawn(addr)
+                .await
+                .with_context(|| format!("metrics listener {addr}"))?
+                .1,
+        )),
+        None => None,
+    };
     let store = navi_store::open(&args.store)
         .await
         .with_context(|| format!("opening the store {}", shown(&args.store)))?;

@@ -172,6 +172,29 @@ struct Container {
 struct Serving {
     listen: SocketAddr,
     proto: Proto,
+    /// Where Prometheus scrapes `/metrics`, when not on `listen` itself.
+    metrics: Option<SocketAddr>,
+}
+
+impl Serving {
+    fn ports(&self) -> BTreeSet<u16> {
+        std::iter::once(self.listen.port())
+            .chain(self.metrics.map(|m| m.port()))
+            .collect()
+    }
+}
+
+/// The `--metrics-listen` of a `navi worker` container.
+fn worker_metrics(c: &Container) -> Option<u16> {
+    if c.argv.get(1).map(String::as_str) != Some("worker") {
+        return None;
+    }
+    let i = c.argv.iter().position(|a| a == "--metrics-listen")?;
+    c.argv
+        .get(i + 1)?
+        .parse::<SocketAddr>()
+        .ok()
+        .map(|a| a.port())
 }
 
 fn run_ok(mut cmd: Command) -> Result<(), String> {
@@ -268,10 +291,11 @@ fn check_env(c: &Container, errs: &mut Vec<String>) -> Option<Serving> {
             navi_reasoning::rules::emulator_model_id()
         ));
     }
-    let grpc = |listen| {
+    let grpc = |server: navi_service::ServerConfig| {
         Some(Serving {
-            listen,
+            listen: server.listen,
             proto: Proto::Grpc,
+            metrics: server.metrics_listen,
         })
     };
     let bin = c.argv[0].as_str();
@@ -288,19 +312,15 @@ fn check_env(c: &Container, errs: &mut Vec<String>) -> Option<Serving> {
         return fail(errs, e.to_string());
     }
     let served = match bin {
-        "navi-sim" => navi_sim::SimConfig::from_source(&src).map(|c| c.server.listen),
-        "navi-perception" => {
-            navi_perception::PerceptionConfig::from_source(&src).map(|c| c.server.listen)
-        }
-        "navi-localnav" => {
-            navi_localnav::LocalNavConfig::from_source(&src).map(|c| c.server.listen)
-        }
-        "navi-place" => navi_place::PlaceConfig::from_source(&src).map(|c| c.server.listen),
+        "navi-sim" => navi_sim::SimConfig::from_source(&src).map(|c| c.server),
+        "navi-perception" => navi_perception::PerceptionConfig::from_source(&src).map(|c| c.server),
+        "navi-localnav" => navi_localnav::LocalNavConfig::from_source(&src).map(|c| c.server),
+        "navi-place" => navi_place::PlaceConfig::from_source(&src).map(|c| c.server),
         "navi-reasoning" => {
             return match navi_reasoning::ReasoningConfig::from_source(&src, &|k| {
                 c.env.get(k).cloned()
             }) {
-                Ok(cfg) => grpc(cfg.server.listen),
+                Ok(cfg) => grpc(cfg.server),
                 Err(e) => fail(errs, e.to_string()),
             };
         }
@@ -309,6 +329,7 @@ fn check_env(c: &Container, errs: &mut Vec<String>) -> Option<Serving> {
                 Ok(listen) => Some(Serving {
                     listen,
                     proto: Proto::Http,
+                    metrics: None,
                 }),
                 Err(e) => fail(errs, e),
             };
@@ -316,7 +337,7 @@ fn check_env(c: &Container, errs: &mut Vec<String>) -> Option<Serving> {
         _ => return None,
     };
     match served {
-        Ok(listen) => grpc(listen),
+        Ok(server) => grpc(server),
         Err(e) => fail(errs, e.to_string()),
     }
 }
@@ -347,22 +368,25 @@ fn check_container(
     }
     match (serving, &c.probes) {
         (Some(sv), probes) => {
-            if !sv.listen.ip().is_unspecified() {
-                errs.push(format!(
-                    "{}: listens on {}, which other containers cannot reach (use 0.0.0.0)",
-                    c.origin, sv.listen
-                ));
+            for addr in std::iter::once(sv.listen).chain(sv.metrics) {
+                if !addr.ip().is_unspecified() {
+                    errs.push(format!(
+                        "{}: listens on {addr}, which other containers cannot reach (use 0.0.0.0)",
+                        c.origin
+                    ));
+                }
             }
             let port = sv.listen.port();
+            let listening = sv.ports();
             if !c.ports.contains(&port) {
                 errs.push(format!(
                     "{}: listens on port {port} but exposes {:?}",
                     c.origin, c.ports
                 ));
             }
-            for p in c.ports.iter().filter(|p| **p != port) {
+            for p in c.ports.iter().filter(|p| !listening.contains(p)) {
                 errs.push(format!(
-                    "{}: exposes port {p}, which it does not listen on ({port})",
+                    "{}: exposes port {p}, which it does not listen on ({listening:?})",
                     c.origin
                 ));
             }
@@ -591,8 +615,10 @@ fn check_compose(compose: &Value) -> Vec<String> {
         if let Some(c) = compose_container(&name, svc, &mut errs) {
             let before = errs.len();
             if let Some(sv) = check_container(&c, &bins, &mut errs) {
-                ports.insert(name.clone(), BTreeSet::from([sv.listen.port()]));
+                ports.insert(name.clone(), sv.ports());
                 navi.insert(name.clone());
+            } else if let Some(m) = worker_metrics(&c) {
+                ports.insert(name.clone(), BTreeSet::from([m]));
             } else {
                 ports.remove(&name);
             }

@@ -30,3 +30,234 @@ fn navi_runs_with_an_otlp_endpoint_that_is_down() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert!(v["services"].as_array().is_some_and(|s| !s.is_empty()));
 }
+
+mod procs;
+
+use opentelemetry_proto::tonic::collector::trace::v1::trace_service_server::{
+    TraceService, TraceServiceServer,
+};
+use opentelemetry_proto::tonic::collector::trace::v1::{
+    ExportTraceServiceRequest, ExportTraceServiceResponse,
+};
+use opentelemetry_proto::tonic::common::v1::any_value::Value as AnyValue;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// One received span: the exporting service, its trace, its id, its parent and name.
+#[derive(Debug, Clone)]
+struct Received {
+    service: String,
+    trace: Vec<u8>,
+    id: Vec<u8>,
+    parent: Vec<u8>,
+    name: String,
+}
+
+/// A small OTLP/gRPC trace receiver: keeps every span it is sent.
+#[derive(Clone, Default)]
+struct Receiver(Arc<Mutex<Vec<Received>>>);
+
+#[tonic::async_trait]
+impl TraceService for Receiver {
+    async fn export(
+        &self,
+        request: tonic::Request<ExportTraceServiceRequest>,
+    ) -> Result<tonic::Response<ExportTraceServiceResponse>, tonic::Status> {
+        let mut got = self.0.lock().expect("lock");
+        for rs in request.into_inner().resource_spans {
+            let service = rs
+                .resource
+                .iter()
+                .flat_map(|r| &r.attributes)
+                .find(|kv| kv.key == "service.name")
+                .and_then(|kv| match kv.value.as_ref()?.value.as_ref()? {
+                    AnyValue::StringValue(s) => Some(s.clone()),
+                    _ => None,
+                })
+                .unwrap_or_default();
+            for span in rs.scope_spans.into_iter().flat_map(|s| s.spans) {
+                got.push(Received {
+                    service: service.clone(),
+                    trace: span.trace_id,
+                    id: span.span_id,
+                    parent: span.parent_span_id,
+                    name: span.name,
+                });
+            }
+        }
+        Ok(tonic::Response::new(ExportTraceServiceResponse {
+            partial_success: None,
+        }))
+    }
+}
+
+/// The services whose spans must join the episode's trace.
+const TRACED: [&str; 4] = ["navi-sim", "navi-reasoning", "navi-localnav", "navi-place"];
+
+/// Whether `span` descends from `root` within `spans`.
+fn descends(spans: &[Received], span: &Received, root: &Received) -> bool {
+    let mut cur = span.clone();
+    for _ in 0..64 {
+        if cur.parent == root.id {
+            return true;
+        }
+        match spans.iter().find(|s| s.id == cur.parent) {
+            Some(p) => cur = p.clone(),
+            None => return false,
+        }
+    }
+    false
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_episode_is_one_trace_across_processes_and_every_service_has_metrics() {
+    let receiver = Receiver::default();
+    let otlp = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let otlp_port = otlp.local_addr().expect("addr").port();
+    let incoming = tonic::transport::server::TcpIncoming::from(otlp);
+    let server = tokio::spawn(
+        tonic::transport::Server::builder()
+            .add_service(TraceServiceServer::new(receiver.clone()))
+            .serve_with_incoming(incoming),
+    );
+    let endpoint = format!("http://127.0.0.1:{otlp_port}");
+    let metrics_ports: Vec<(&str, u16)> = TRACED.iter().map(|s| (*s, procs::free_port())).collect();
+    let mut cluster = procs::Cluster::start(|name| {
+        let mut env = vec![
+            ("NAVI_OTLP_ENDPOINT".to_string(), endpoint.clone()),
+            // export every half second: the processes are killed, not shut down
+            ("OTEL_BSP_SCHEDULE_DELAY".to_string(), "500".to_string()),
+        ];
+        if let Some((_, p)) = metrics_ports.iter().find(|(n, _)| *n == name) {
+            env.push((
+                format!("{}_METRICS_LISTEN", procs::prefix(name)),
+                format!("127.0.0.1:{p}"),
+            ));
+        }
+        env
+    })
+    .await;
+
+    let out = cluster
+        .navi_run(
+            "1",
+            &std::env::temp_dir()
+                .join(format!("navi-telemetry-{}", std::process::id()))
+                .display()
+                .to_string(),
+        )
+        .env("NAVI_OTLP_ENDPOINT", &endpoint)
+        .output()
+        .expect("navi run");
+    assert!(
+        out.status.success(),
+        "navi run: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // The episode's root span comes from `navi`; every service's server spans must
+    // join its trace, below it (context propagated through gRPC metadata).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let (spans, episode) = loop {
+        let spans = receiver.0.lock().expect("lock").clone();
+        let episode = spans
+            .iter()
+            .find(|s| s.service == "navi" && s.name == "episode")
+            .cloned();
+        if let Some(ep) = &episode {
+            let joined = TRACED.iter().all(|svc| {
+                spans
+                    .iter()
+                    .any(|s| s.service == *svc && s.trace == ep.trace && s.name == "grpc.server")
+            });
+            if joined {
+                break (spans, ep.clone());
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no complete episode trace; got {} spans from {:?}",
+            spans.len(),
+            spans
+                .iter()
+                .map(|s| (&s.service, &s.name))
+                .collect::<std::collections::BTreeSet<_>>()
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    };
+    let in_trace: Vec<&Received> = spans.iter().filter(|s| s.trace == episode.trace).collect();
+    for step in ["scan", "segment", "associate", "commit", "grpc.client"] {
+        assert!(
+            in_trace
+                .iter()
+                .any(|s| s.name == step && descends(&spans, s, &episode)),
+            "no {step} span under the episode"
+        );
+    }
+    for svc in TRACED {
+        let server = in_trace
+            .iter()
+            .find(|s| s.service == svc && s.name == "grpc.server")
+            .expect("server span");
+        assert!(
+            descends(&spans, server, &episode),
+            "{svc}'s server span is not under the episode"
+        );
+    }
+    // The episode is the root of its trace.
+    assert!(episode.parent.is_empty(), "the episode span has a parent");
+
+    // Metrics, scraped from every service after the episode.
+    let scrape = |name: &str| {
+        let (_, p) = metrics_ports
+            .iter()
+            .find(|(n, _)| *n == name)
+            .expect("port");
+        let (code, text) = procs::http_get(*p, "/metrics");
+        assert_eq!(code, 200, "{name} /metrics");
+        text
+    };
+    let sim = scrape("navi-sim");
+    assert!(
+        procs::metric(
+            &sim,
+            "navi_rpc_requests_total",
+            &[r#"rpc="/navi.v1.Environment/Step""#, r#"code="Ok""#]
+        ) > 20.0,
+        "{sim}"
+    );
+    assert!(procs::metric(&sim, "navi_rpc_duration_seconds_count", &[]) > 20.0);
+    let reasoning = scrape("navi-reasoning");
+    assert!(
+        procs::metric(
+            &reasoning,
+            "navi_vlm_calls_total",
+            &[r#"backbone="emulator""#]
+        ) >= 3.0,
+        "{reasoning}"
+    );
+    assert!(
+        procs::metric(
+            &reasoning,
+            "navi_vlm_tokens_total",
+            &[r#"backbone="emulator""#, r#"kind="input""#]
+        ) > 0.0,
+        "{reasoning}"
+    );
+    assert!(reasoning.contains("navi_vlm_cost_usd_total"), "{reasoning}");
+    let localnav = scrape("navi-localnav");
+    assert!(
+        procs::metric(&localnav, "navi_localnav_step_duration_seconds_count", &[]) > 0.0,
+        "{localnav}"
+    );
+    assert!(procs::metric(&localnav, "navi_localnav_segments_total", &[]) > 0.0);
+    let place = scrape("navi-place");
+    assert!(
+        procs::metric(&place, "navi_place_associations_total", &[]) >= 2.0,
+        "{place}"
+    );
+    cluster.assert_all_up();
+    server.abort();
+}

@@ -6,6 +6,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
+mod procs;
 use common::navi;
 
 /// Queues a sweep of `limit` episodes x hops 0 (`--workers 0`); its id.
@@ -37,10 +38,14 @@ async fn a_worker_without_sweep_follows_the_queue_until_sigterm() {
     std::fs::create_dir_all(&dir).expect("dir");
     let url = format!("sqlite://{}", dir.join("navi.db").display());
     let first = queue(&url, "2");
+    let metrics_port = procs::free_port();
+    let metrics_addr = format!("127.0.0.1:{metrics_port}");
     let mut worker = navi(&[
         "worker",
         "--store",
         &url,
+        "--metrics-listen",
+        &metrics_addr,
         "--poll-ms",
         "200",
         "--concurrency",
@@ -53,6 +58,34 @@ async fn a_worker_without_sweep_follows_the_queue_until_sigterm() {
     .expect("spawn navi worker");
     let store = navi_store::open(&url).await.expect("store");
     wait_finished(store.as_ref(), first).await;
+    // The worker's metrics: its episodes, its sweep's queue, and the RPCs of the
+    // services it runs in its process.
+    let (code, text) = procs::http_get(metrics_port, "/metrics");
+    assert_eq!(code, 200);
+    assert_eq!(
+        procs::metric(&text, "navi_episodes_finished_total", &[]),
+        2.0,
+        "{text}"
+    );
+    assert_eq!(procs::metric(&text, "navi_episodes_running", &[]), 0.0);
+    assert!(
+        procs::metric(
+            &text,
+            "navi_rpc_requests_total",
+            &[r#"rpc="/navi.v1.Place/Associate""#, r#"code="Ok""#]
+        ) >= 2.0,
+        "{text}"
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while procs::metric(
+        &procs::http_get(metrics_port, "/metrics").1,
+        "navi_sweep_jobs",
+        &[r#"state="done""#],
+    ) != 2.0
+    {
+        assert!(Instant::now() < deadline, "navi_sweep_jobs done != 2");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     // Still running, waiting for work: a new sweep is picked up.
     assert!(
         worker.try_wait().expect("try_wait").is_none(),

@@ -361,10 +361,12 @@ impl GlobalConfig {
 }
 
 /// The gRPC server settings of one service: `NAVI_<S>_LISTEN`, `_MAX_MESSAGE_BYTES`,
-/// `_REQUEST_TIMEOUT_MS`, `_CONCURRENCY_PER_CONNECTION`.
+/// `_REQUEST_TIMEOUT_MS`, `_CONCURRENCY_PER_CONNECTION`, and `_METRICS_LISTEN` (where
+/// Prometheus scrapes `GET /metrics`; no metrics endpoint when unset).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServerConfig {
     pub listen: SocketAddr,
+    pub metrics_listen: Option<SocketAddr>,
     pub max_message_bytes: usize,
     pub request_timeout: Duration,
     pub concurrency_per_connection: usize,
@@ -376,6 +378,7 @@ impl ServerConfig {
     pub fn from_section(section: &Section<'_>, default_port: u16) -> Result<Self, ConfigError> {
         Ok(ServerConfig {
             listen: section.get("LISTEN", SocketAddr::from(([127, 0, 0, 1], default_port)))?,
+            metrics_listen: section.opt("METRICS_LISTEN")?,
             max_message_bytes: section.bounded(
                 "MAX_MESSAGE_BYTES",
                 Self::DEFAULT_MAX_MESSAGE_BYTES,
@@ -396,6 +399,7 @@ impl ServerConfig {
     pub fn ephemeral() -> Self {
         ServerConfig {
             listen: SocketAddr::from(([127, 0, 0, 1], 0)),
+            metrics_listen: None,
             max_message_bytes: Self::DEFAULT_MAX_MESSAGE_BYTES,
             request_timeout: Duration::from_secs(60),
             concurrency_per_connection: 256,

@@ -8,6 +8,7 @@
 
 pub mod config;
 pub mod error;
+pub mod metrics;
 pub mod runner;
 pub mod secret;
 pub mod telemetry;

@@ -49,6 +49,45 @@ pub fn endpoint(uri: &str) -> Result<tonic::transport::Endpoint, tonic::transpor
         .connect_timeout(std::time::Duration::from_secs(10)))
 }
 
+/// Connects to `uri` with [`endpoint`]'s settings; calls carry the trace context.
+pub async fn connect(uri: &str) -> Result<Channel, tonic::transport::Error> {
+    Ok(Channel::new(endpoint(uri)?.connect().await?))
+}
+
+/// A channel that connects on first use (the server may still be starting).
+pub fn connect_lazy(uri: &str) -> Result<Channel, tonic::transport::Error> {
+    Ok(Channel::new(endpoint(uri)?.connect_lazy()))
+}
+
+/// A gRPC client channel whose every call is a `grpc.client` span and carries the
+/// caller's trace context (W3C `traceparent`), so the server's span joins the trace.
+#[derive(Clone, Debug)]
+pub struct Channel {
+    inner: tonic::transport::Channel,
+}
+
+impl Channel {
+    pub fn new(inner: tonic::transport::Channel) -> Channel {
+        Channel { inner }
+    }
+}
+
+impl tower::Service<http::Request<tonic::body::Body>> for Channel {
+    type Response = http::Response<tonic::body::Body>;
+    type Error = tonic::transport::Error;
+    type Future = tracing::instrument::Instrumented<tonic::transport::channel::ResponseFuture>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+        tower::Service::poll_ready(&mut self.inner, cx)
+    }
+
+    fn call(&mut self, mut req: http::Request<tonic::body::Body>) -> Self::Future {
+        let span = tracing::info_span!("grpc.client", rpc = %req.uri().path());
+        crate::telemetry::inject_headers(&span, req.headers_mut());
+        tower::Service::call(&mut self.inner, req).instrument(span)
+    }
+}
+
 /// Binds the configured address (port 0 picks a free port).
 pub async fn bind(cfg: &ServerConfig) -> Result<TcpListener, ServeError> {
     TcpListener::bind(cfg.listen)
@@ -88,6 +127,15 @@ pub async fn serve(
         .map_err(|e| ServeError::Reflection(e.to_string()))?;
     let routes = routes.add_service(health).add_service(reflection);
     let addr = listener.local_addr().ok();
+    let metrics = match cfg.metrics_listen {
+        Some(a) => Some(
+            crate::metrics::spawn(a)
+                .await
+                .map_err(|source| ServeError::Bind { addr: a, source })?
+                .1,
+        ),
+        None => None,
+    };
     tracing::info!(?addr, services = ?served, "serving");
     // Server::tcp_nodelay only applies to listeners tonic binds itself: set it on
     // every accepted socket here, or each small reply waits for a delayed ACK (~40 ms).
@@ -101,7 +149,7 @@ pub async fn serve(
         }
         tracing::info!(?addr, "shutting down");
     };
-    tonic::transport::Server::builder()
+    let served = tonic::transport::Server::builder()
         // Frames are ~150 kB: without these, every step pays Nagle and window stalls.
         .tcp_nodelay(true)
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
@@ -111,7 +159,11 @@ pub async fn serve(
         .layer(TraceLayer)
         .add_routes(routes)
         .serve_with_incoming_shutdown(incoming, shutdown)
-        .await?;
+        .await;
+    if let Some(m) = metrics {
+        m.abort();
+    }
+    served?;
     Ok(())
 }
 
@@ -155,24 +207,38 @@ struct TraceService<S> {
     inner: S,
 }
 
-impl<S, B> tower::Service<http::Request<B>> for TraceService<S>
+impl<S, B, R> tower::Service<http::Request<B>> for TraceService<S>
 where
-    S: tower::Service<http::Request<B>>,
+    S: tower::Service<http::Request<B>, Response = http::Response<R>>,
+    S::Future: Send + 'static,
 {
     type Response = S::Response;
     type Error = S::Error;
-    type Future = tracing::instrument::Instrumented<S::Future>;
+    type Future = std::pin::Pin<Box<dyn Future<Output = Result<S::Response, S::Error>> + Send>>;
 
     fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
         self.inner.poll_ready(cx)
     }
 
     fn call(&mut self, req: http::Request<B>) -> Self::Future {
-        let span = crate::telemetry::server_span(req.headers(), req.uri().path());
+        let path = req.uri().path().to_string();
+        let span = crate::telemetry::server_span(req.headers(), &path);
         let fut = {
             let _entered = span.enter();
             self.inner.call(req)
         };
-        fut.instrument(span)
+        let started = std::time::Instant::now();
+        Box::pin(
+            async move {
+                let out = fut.await;
+                let code = match &out {
+                    Ok(r) => crate::metrics::status_of_head(r.headers(), r.status()),
+                    Err(_) => tonic::Code::Internal,
+                };
+                crate::metrics::global().rpc(&path, code, started.elapsed());
+                out
+            }
+            .instrument(span),
+        )
     }
 }

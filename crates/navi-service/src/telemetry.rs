@@ -45,13 +45,17 @@ pub fn init(
         reason: e.to_string(),
     })?;
     opentelemetry::global::set_text_map_propagator(TraceContextPropagator::new());
+    // NAVI_LOG filters the log lines only: spans go to the exporter at info level
+    // whatever the log level, so a quiet service still traces.
     let fmt_layer = match cfg.log_format {
         LogFormat::Text => tracing_subscriber::fmt::layer()
             .with_writer(std::io::stderr)
+            .with_filter(filter)
             .boxed(),
         LogFormat::Json => tracing_subscriber::fmt::layer()
             .json()
             .with_writer(std::io::stderr)
+            .with_filter(filter)
             .boxed(),
     };
     let (otel_layer, provider) = match &cfg.otlp_endpoint {
@@ -76,14 +80,17 @@ pub fn init(
             let tracer = provider.tracer(service_name);
             opentelemetry::global::set_tracer_provider(provider.clone());
             (
-                Some(tracing_opentelemetry::layer().with_tracer(tracer)),
+                Some(
+                    tracing_opentelemetry::layer()
+                        .with_tracer(tracer)
+                        .with_filter(tracing_subscriber::filter::LevelFilter::INFO),
+                ),
                 Some(provider),
             )
         }
     };
     // try_init fails only when a subscriber is already installed: keep that one.
     let _ = tracing_subscriber::registry()
-        .with(filter)
         .with(fmt_layer)
         .with(otel_layer)
         .try_init();
@@ -112,6 +119,27 @@ pub fn inject(mut req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::
         p.inject_context(&cx, &mut MetadataInjector(req.metadata_mut()));
     });
     Ok(req)
+}
+
+struct HeaderInjector<'a>(&'a mut http::HeaderMap);
+
+impl Injector for HeaderInjector<'_> {
+    fn set(&mut self, key: &str, value: String) {
+        if let (Ok(k), Ok(v)) = (
+            http::HeaderName::from_bytes(key.as_bytes()),
+            http::HeaderValue::from_str(&value),
+        ) {
+            self.0.insert(k, v);
+        }
+    }
+}
+
+/// Writes `span`'s trace context into request headers (`traceparent`).
+pub fn inject_headers(span: &tracing::Span, headers: &mut http::HeaderMap) {
+    let cx = span.context();
+    opentelemetry::global::get_text_map_propagator(|p| {
+        p.inject_context(&cx, &mut HeaderInjector(headers));
+    });
 }
 
 pub(crate) struct HeaderExtractor<'a>(pub &'a http::HeaderMap);

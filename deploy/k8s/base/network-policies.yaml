@@ -140,3 +140,21 @@ spec:
   policyTypes: ["Ingress"]
   ingress:
     - {}
+---
+# Prometheus (in a namespace named `monitoring`) scrapes /metrics on port 9464 of
+# every Navi pod; nothing else reaches that port.
+apiVersion: networking.k8s.io/v1
+kind: NetworkPolicy
+metadata:
+  name: metrics-from-monitoring
+spec:
+  podSelector: {}
+  policyTypes: ["Ingress"]
+  ingress:
+    - from:
+        - namespaceSelector:
+            matchLabels:
+              kubernetes.io/metadata.name: monitoring
+      ports:
+        - port: 9464
+          protocol: TCP

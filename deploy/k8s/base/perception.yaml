@@ -13,6 +13,10 @@ spec:
       app.kubernetes.io/name: perception
   template:
     metadata:
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
+        prometheus.io/path: /metrics
       labels:
         app.kubernetes.io/name: perception
         app.kubernetes.io/component: inner
@@ -36,6 +40,8 @@ spec:
           env:
             - name: NAVI_PERCEPTION_LISTEN
               value: "0.0.0.0:50052"
+            - name: NAVI_PERCEPTION_METRICS_LISTEN
+              value: "0.0.0.0:9464"
             - name: NAVI_PERCEPTION_MAX_MESSAGE_BYTES
               value: "67108864"
             - name: NAVI_PERCEPTION_MODEL_DIR
@@ -47,6 +53,9 @@ spec:
           ports:
             - name: grpc
               containerPort: 50052
+              protocol: TCP
+            - name: metrics
+              containerPort: 9464
               protocol: TCP
           startupProbe:
             grpc:

@@ -13,6 +13,10 @@ spec:
       app.kubernetes.io/name: place
   template:
     metadata:
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
+        prometheus.io/path: /metrics
       labels:
         app.kubernetes.io/name: place
         app.kubernetes.io/component: inner
@@ -36,11 +40,16 @@ spec:
           env:
             - name: NAVI_PLACE_LISTEN
               value: "0.0.0.0:50064"
+            - name: NAVI_PLACE_METRICS_LISTEN
+              value: "0.0.0.0:9464"
             - name: NAVI_PLACE_MAX_MESSAGE_BYTES
               value: "67108864"
           ports:
             - name: grpc
               containerPort: 50064
+              protocol: TCP
+            - name: metrics
+              containerPort: 9464
               protocol: TCP
           startupProbe:
             grpc:

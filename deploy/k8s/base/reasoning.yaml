@@ -16,6 +16,10 @@ spec:
       app.kubernetes.io/name: reasoning
   template:
     metadata:
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
+        prometheus.io/path: /metrics
       labels:
         app.kubernetes.io/name: reasoning
         app.kubernetes.io/component: inner
@@ -42,6 +46,8 @@ spec:
           env:
             - name: NAVI_REASONING_LISTEN
               value: "0.0.0.0:50056"
+            - name: NAVI_REASONING_METRICS_LISTEN
+              value: "0.0.0.0:9464"
             - name: NAVI_REASONING_MAX_MESSAGE_BYTES
               value: "67108864"
             - name: NAVI_REASONING_PERCEPTION_URL
@@ -57,6 +63,9 @@ spec:
           ports:
             - name: grpc
               containerPort: 50056
+              protocol: TCP
+            - name: metrics
+              containerPort: 9464
               protocol: TCP
           startupProbe:
             grpc:

@@ -15,6 +15,10 @@ spec:
       app.kubernetes.io/name: sim
   template:
     metadata:
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
+        prometheus.io/path: /metrics
       labels:
         app.kubernetes.io/name: sim
         app.kubernetes.io/component: inner
@@ -38,6 +42,8 @@ spec:
           env:
             - name: NAVI_SIM_LISTEN
               value: "0.0.0.0:50061"
+            - name: NAVI_SIM_METRICS_LISTEN
+              value: "0.0.0.0:9464"
             - name: NAVI_SIM_MAX_MESSAGE_BYTES
               value: "67108864"
             - name: NAVI_SIM_MAX_SESSIONS
@@ -45,6 +51,9 @@ spec:
           ports:
             - name: grpc
               containerPort: 50061
+              protocol: TCP
+            - name: metrics
+              containerPort: 9464
               protocol: TCP
           startupProbe:
             grpc:

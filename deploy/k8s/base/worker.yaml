@@ -17,6 +17,10 @@ spec:
       app.kubernetes.io/name: navi-worker
   template:
     metadata:
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
+        prometheus.io/path: /metrics
       labels:
         app.kubernetes.io/name: navi-worker
         app.kubernetes.io/component: orchestrator
@@ -44,6 +48,8 @@ spec:
             - "4"
             - "--worker-id"
             - "$(POD_NAME)"
+            - "--metrics-listen"
+            - "0.0.0.0:9464"
           envFrom:
             - configMapRef:
                 name: navi-env

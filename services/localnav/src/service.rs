@@ -233,7 +233,56 @@ fn advance(
     session.on_frame(frame.seq, &rgb, frame.floor_mask.as_ref())
 }
 
+mod metrics {
+    use navi_service::metrics::{HistogramFamily, counter_family, histogram_family};
+    use prometheus_client::encoding::EncodeLabelSet;
+    use prometheus_client::metrics::counter::Counter;
+    use prometheus_client::metrics::family::Family;
+    use std::sync::OnceLock;
+
+    #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+    pub struct PolicyLabel {
+        pub policy: String,
+    }
+
+    #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+    pub struct EndLabel {
+        pub policy: String,
+        pub end: String,
+    }
+
+    pub struct M {
+        pub step: HistogramFamily<PolicyLabel>,
+        pub segments: Family<EndLabel, Counter>,
+    }
+
+    pub fn get() -> &'static M {
+        static M: OnceLock<M> = OnceLock::new();
+        M.get_or_init(|| M {
+            step: histogram_family(
+                "navi_localnav_step_duration_seconds",
+                "one segment step: frame decode, point tracking and the policy, by policy",
+            ),
+            segments: counter_family(
+                "navi_localnav_segments",
+                "motion segments ended, by policy and end (arrival or the failure reason)",
+            ),
+        })
+    }
+}
+
 fn log_end(outcome: &SegmentOutcome, policy: &str) {
+    let end = match outcome {
+        SegmentOutcome::Arrival { .. } => "arrival".to_string(),
+        SegmentOutcome::Failure { reason, .. } => format!("{reason:?}").to_lowercase(),
+    };
+    metrics::get()
+        .segments
+        .get_or_create(&metrics::EndLabel {
+            policy: policy.to_string(),
+            end,
+        })
+        .inc();
     match outcome {
         SegmentOutcome::Arrival { actions } => {
             tracing::debug!(policy, steps = actions.len(), "segment arrived");
@@ -356,11 +405,20 @@ async fn next_response(mut st: StreamState) -> Option<(Item, StreamState)> {
                 return Some((Ok(reply.into()), st));
             }
             let limits = st.inner.cfg.image_limits;
+            let step_started = Instant::now();
             let res = blocking(&st.inner, move || {
                 let r = advance(&mut session, frame, &limits);
                 (session, r)
             })
             .await;
+            if let Ok((session, _)) = &res {
+                metrics::get()
+                    .step
+                    .get_or_create(&metrics::PolicyLabel {
+                        policy: session.policy_name().to_string(),
+                    })
+                    .observe(step_started.elapsed().as_secs_f64());
+            }
             match res {
                 Err(e) => Some((Err(e.into()), st)),
                 Ok((_, Err(e))) => Some((Err(e.into()), st)),

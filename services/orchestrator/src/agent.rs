@@ -14,8 +14,8 @@ use navi_proto::v1::local_nav_client::LocalNavClient;
 use navi_proto::v1::perception_client::PerceptionClient;
 use navi_proto::v1::place_client::PlaceClient;
 use navi_proto::v1::reasoning_client::ReasoningClient;
+use navi_service::runner::Channel;
 use std::time::Instant;
-use tonic::transport::Channel;
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
@@ -143,6 +143,7 @@ async fn turn(body: &mut dyn Body, heading: &mut Heading, target: i32) -> Result
 
 /// Six views at 0, 60, ..., 300 degrees; the body ends facing view 5. The turns count
 /// as actions, as in the benchmark protocol.
+#[tracing::instrument(name = "scan", skip_all)]
 async fn scan(body: &mut dyn Body, heading: &mut Heading) -> Result<v1::Scan, AgentError> {
     heading.facing = 0;
     let mut views = vec![v1::View {
@@ -200,15 +201,18 @@ impl Motion {
     }
 }
 
-/// One motion segment through the local-navigation stream; returns whether it ended
-/// in arrival, every action taken, the actions that moved the body (for the edge),
-/// keyframes (one every four of those), and how it ended.
+/// Whether a segment arrived, every action taken, the actions that moved the body
+/// (for the edge), keyframes (one every four of those), and how it ended.
+type SegmentRun = (bool, Vec<Action>, Vec<Action>, Vec<v1::Image>, String);
+
+/// One motion segment through the local-navigation stream.
+#[tracing::instrument(name = "segment", skip_all)]
 async fn execute_local(
     services: &mut Services,
     body: &mut dyn Body,
     cfg: &AgentConfig,
     point: Option<v1::Point2>,
-) -> Result<(bool, Vec<Action>, Vec<Action>, Vec<v1::Image>, String), AgentError> {
+) -> Result<SegmentRun, AgentError> {
     let frame = body.frame().clone();
     let spec = body.spec();
     let point = point
@@ -321,6 +325,7 @@ fn inverse(a: Action) -> Action {
     }
 }
 
+#[tracing::instrument(name = "associate", skip_all)]
 async fn visit(
     services: &mut Services,
     graph: &mut AnchorGraph,
@@ -559,6 +564,7 @@ impl Memory {
 
 /// Ends a cycle: hands its record to the sink (which commits it) and starts a new log.
 #[allow(clippy::too_many_arguments)]
+#[tracing::instrument(name = "commit", skip_all)]
 async fn commit_cycle(
     sink: &mut dyn CycleSink,
     body: &mut Recording<'_>,
@@ -614,6 +620,7 @@ async fn commit_cycle(
 /// Turns to `view`, takes frames at -`side`, 0 and +`side` turn steps around it, asks
 /// the backbone to refine, and faces the refined pick. Returns the target point.
 #[allow(clippy::too_many_arguments)]
+#[tracing::instrument(name = "refine", skip_all)]
 async fn refine_target(
     body: &mut dyn Body,
     services: &mut Services,
@@ -662,6 +669,7 @@ async fn refine_target(
 /// Grounds every view of a scan on its floor (one FloorMask call for the six). An
 /// unavailable or failing perception service leaves the views ungrounded: the loop
 /// then heads straight ahead, as it does without perception.
+#[tracing::instrument(name = "ground", skip_all)]
 async fn ground_scan(
     services: &mut Services,
     scan: &v1::Scan,
@@ -748,6 +756,7 @@ fn rotation_steps(actions: &[Action]) -> i32 {
 /// SAME with `from`; otherwise the stop is placed in the graph as what it is. Returns
 /// the anchor reached and its scan, or `None` when the action budget ran out.
 #[allow(clippy::too_many_arguments)]
+#[tracing::instrument(name = "backtrack", skip_all)]
 async fn backtrack(
     body: &mut Recording<'_>,
     services: &mut Services,
@@ -1107,6 +1116,7 @@ pub async fn run_episode_with(
         out.cycles += 1;
         cycle += 1;
         let sub_goal = &sub_goals[g];
+        tracing::info!(cycle, sub_goal = g, "cycle");
         // SelectTarget over this stop's scan, excluding directions rejected here.
         let t = Instant::now();
         let mut excluded = mem.graph.rejected(&here, sub_goal.index);

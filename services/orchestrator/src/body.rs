@@ -4,7 +4,7 @@
 use navi_domain::{Action, BodySpec};
 use navi_proto::v1;
 use navi_proto::v1::environment_client::EnvironmentClient;
-use tonic::transport::Channel;
+use navi_service::runner::Channel;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BodyError {

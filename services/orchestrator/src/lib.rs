@@ -12,6 +12,7 @@ pub mod body;
 pub mod graph;
 pub mod ground;
 pub mod jpeg;
+pub mod metrics;
 pub mod record;
 pub mod report;
 pub mod runner;

@@ -6,8 +6,8 @@ use crate::body::EnvironmentBody;
 use navi_proto::v1;
 use navi_proto::v1::environment_client::EnvironmentClient;
 use navi_proto::v1::evaluator_client::EvaluatorClient;
+use navi_service::runner::Channel;
 use std::time::Instant;
-use tonic::transport::Channel;
 
 /// One scored episode.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -98,6 +98,11 @@ pub const LOOP_RESUMES: bool = true;
 /// resumed from `resume` (the committed cycles of this episode, in order; empty for a
 /// fresh start), and the evaluator's trajectory is fetched with the metrics.
 #[allow(clippy::too_many_arguments)]
+#[tracing::instrument(
+    name = "episode",
+    skip_all,
+    fields(episode_id = %episode_id, split = %split, backbone = %cfg.backbone)
+)]
 pub async fn run_one_recorded(
     env: EnvironmentClient<Channel>,
     mut eval: EvaluatorClient<Channel>,
@@ -109,6 +114,7 @@ pub async fn run_one_recorded(
     resume: &[crate::record::CycleRecord],
 ) -> RecordedEpisode {
     let started = Instant::now();
+    let _running = crate::metrics::Running::start();
     let mut result = EpisodeResult {
         episode_id: episode_id.to_string(),
         success: false,
@@ -126,6 +132,7 @@ pub async fn run_one_recorded(
         Ok(b) => b,
         Err(e) => {
             result.error = Some(e.to_string());
+            crate::metrics::finished("error", started.elapsed().as_secs_f64());
             return RecordedEpisode {
                 result,
                 trajectory: None,
@@ -160,6 +167,12 @@ pub async fn run_one_recorded(
         tracing::warn!(error = %e, "closing the session failed");
     }
     result.wall_time_s = started.elapsed().as_secs_f64();
+    let outcome = match (&result.error, result.success) {
+        (Some(_), _) => "error",
+        (None, true) => "success",
+        (None, false) => "failure",
+    };
+    crate::metrics::finished(outcome, result.wall_time_s);
     RecordedEpisode { result, trajectory }
 }
 

@@ -16,6 +16,7 @@ use crate::runner::{self, EpisodeResult};
 use navi_domain::Action;
 use navi_proto::v1::environment_client::EnvironmentClient;
 use navi_proto::v1::evaluator_client::EvaluatorClient;
+use navi_service::runner::Channel;
 use navi_store::{
     Claim, Completion, CycleDetail, CycleRow, EpisodeMetrics, JobSpec, Lease, Store, StoreError,
     SweepId, SweepSpec,
@@ -23,7 +24,6 @@ use navi_store::{
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
-use tonic::transport::Channel;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
@@ -483,7 +483,9 @@ impl Worker {
                 let handle = tasks.spawn(self.clone().run_job(claim));
                 leases.insert(handle.id(), lease);
             }
-            if tasks.is_empty() && self.store.progress(self.cfg.sweep).await?.finished() {
+            let progress = self.store.progress(self.cfg.sweep).await?;
+            crate::metrics::jobs(&progress);
+            if tasks.is_empty() && progress.finished() {
                 return Ok(report);
             }
             tokio::select! {

@@ -392,6 +392,7 @@ impl v1::place_server::Place for Place {
             })
             .collect::<Result<Vec<_>, PlaceError>>()?;
         let out = self.0.associate(visit, candidates).await?;
+        decision_metric(&out.association);
         Ok(Response::new(v1::AssociateResponse {
             decision: Some(association_to_wire(&out.association)),
             evidence: out
@@ -474,4 +475,28 @@ pub async fn serve_service(
         server_cfg
     ));
     Ok(navi_service::serve(server_cfg, routes, &["navi.v1.Place"], listener, shutdown).await?)
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, prometheus_client::encoding::EncodeLabelSet)]
+struct DecisionLabel {
+    decision: &'static str,
+}
+
+/// Counts association decisions (SAME / NEW / AMBIGUOUS) for Prometheus.
+fn decision_metric(a: &navi_domain::Association) {
+    use prometheus_client::metrics::{counter::Counter, family::Family};
+    static M: std::sync::OnceLock<Family<DecisionLabel, Counter>> = std::sync::OnceLock::new();
+    let decision = match a {
+        navi_domain::Association::Same { .. } => "same",
+        navi_domain::Association::New => "new",
+        navi_domain::Association::Ambiguous { .. } => "ambiguous",
+    };
+    M.get_or_init(|| {
+        navi_service::metrics::counter_family(
+            "navi_place_associations",
+            "place association decisions, by decision",
+        )
+    })
+    .get_or_create(&DecisionLabel { decision })
+    .inc();
 }

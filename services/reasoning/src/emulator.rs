@@ -279,6 +279,7 @@ pub fn router(state: Arc<Emulator>) -> Router {
         .route("/v1/models", get(models))
         .route("/stats", get(stats))
         .route("/healthz", get(|| async { "ok" }))
+        .route("/metrics", get(navi_service::metrics::handler))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(state)
 }

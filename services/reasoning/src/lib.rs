@@ -14,6 +14,7 @@ pub mod config;
 pub mod emulator;
 pub mod error;
 pub mod limiter;
+pub mod metrics;
 pub mod model;
 pub mod openai;
 pub mod perception;

@@ -115,6 +115,11 @@ impl OpenAiBackbone {
     }
 
     /// Runs one reasoning call and validates its answer with `validate`.
+    #[tracing::instrument(
+        name = "vlm.call",
+        skip_all,
+        fields(backbone = %self.cfg.name, model = %self.cfg.model, prompt = req.prompt.version())
+    )]
     pub async fn call<T>(
         &self,
         req: VlmRequest,
@@ -266,8 +271,10 @@ impl OpenAiBackbone {
         let budget = self.cfg.timeout.saturating_mul(policy.max_attempts);
         let mut last = String::new();
         for attempt in 1..=policy.max_attempts {
+            let waited = Instant::now();
             let admission = self.limiter.admit().await?;
             self.limiter.pace(estimate, budget).await?;
+            crate::metrics::rate_limit_wait(&self.cfg.name, waited.elapsed());
             call.attempts += 1;
             let outcome = self.send_once(&body).await;
             drop(admission);
@@ -298,7 +305,10 @@ impl OpenAiBackbone {
                                 ),
                             });
                         }
-                        Some(d) => d,
+                        Some(d) => {
+                            crate::metrics::rate_limit_wait(&self.cfg.name, d);
+                            d
+                        }
                         None => backoff(&policy, attempt, rand::rng().random_range(0.5..=1.0)),
                     };
                     tracing::warn!(backbone = %self.cfg.name, attempt, delay_ms = delay.as_millis() as u64, %reason, "vlm call failed; retrying");

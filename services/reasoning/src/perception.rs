@@ -7,7 +7,7 @@ use crate::rules::{Evidence, ViewEvidence};
 use navi_domain::View;
 use navi_proto::v1;
 use navi_proto::v1::perception_client::PerceptionClient;
-use tonic::transport::Channel;
+use navi_service::runner::Channel;
 
 /// The phrase asked alongside every query: room changes go through doorways.
 pub const DOORWAY: &str = "doorway";

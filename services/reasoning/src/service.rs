@@ -114,7 +114,7 @@ impl Reasoning for ReasoningService {
         let reply = backbone.decompose(text, opts).await?;
         Ok(Response::new(v1::DecomposeResponse {
             sub_goals: reply.value.into_iter().map(Into::into).collect(),
-            call: Some(reply.call.into()),
+            call: Some(crate::metrics::observed(reply.call)),
         }))
     }
 
@@ -161,7 +161,7 @@ impl Reasoning for ReasoningService {
                     reason: v.reason,
                 })
                 .collect(),
-            call: Some(reply.call.into()),
+            call: Some(crate::metrics::observed(reply.call)),
         }))
     }
 
@@ -201,7 +201,7 @@ impl Reasoning for ReasoningService {
                 .target_point_px
                 .map(|(x_px, y_px)| v1::Point2 { x_px, y_px }),
             reason: reply.value.reason,
-            call: Some(reply.call.into()),
+            call: Some(crate::metrics::observed(reply.call)),
         }))
     }
 
@@ -240,7 +240,7 @@ impl Reasoning for ReasoningService {
         Ok(Response::new(v1::VerifyProgressResponse {
             verdict: v1::Verdict::from(reply.value.verdict) as i32,
             rationale: reply.value.rationale,
-            call: Some(reply.call.into()),
+            call: Some(crate::metrics::observed(reply.call)),
         }))
     }
 
@@ -255,7 +255,7 @@ impl Reasoning for ReasoningService {
         let reply = backbone.describe(&scan, opts).await?;
         Ok(Response::new(v1::DescribeResponse {
             signature: Some(signature_to_wire(reply.value)),
-            call: Some(reply.call.into()),
+            call: Some(crate::metrics::observed(reply.call)),
         }))
     }
 
@@ -294,11 +294,9 @@ pub fn evidence_from_config(config: &ReasoningConfig) -> Result<Arc<dyn Evidence
     match &config.perception_url {
         None => Ok(Arc::new(NoEvidence)),
         Some(url) => {
-            let channel = navi_service::runner::endpoint(url)
-                .map_err(|e| {
-                    ReasoningError::Config(format!("NAVI_REASONING_PERCEPTION_URL {url}: {e}"))
-                })?
-                .connect_lazy();
+            let channel = navi_service::runner::connect_lazy(url).map_err(|e| {
+                ReasoningError::Config(format!("NAVI_REASONING_PERCEPTION_URL {url}: {e}"))
+            })?;
             Ok(Arc::new(crate::perception::PerceptionEvidence::new(
                 channel,
                 &config.perception_backend,

@@ -150,7 +150,7 @@ async fn main() -> anyhow::Result<()> {
     tracing::info!(addr = %listener.local_addr()?, "vlm emulator listening");
     let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match &a.perception {
         Some(url) => std::sync::Arc::new(navi_reasoning::perception::PerceptionEvidence::new(
-            navi_service::runner::endpoint(url)?.connect_lazy(),
+            navi_service::runner::connect_lazy(url)?,
             &a.perception_backend,
             a.max_body_bytes,
         )),
