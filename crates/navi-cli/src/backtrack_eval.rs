@@ -28,6 +28,8 @@ pub async fn evaluate(
         },
         emulator: navi_reasoning::emulator::EmulatorConfig::default(),
         redis_url: None,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
     })
     .await?;
     let (mut errors, mut walked) = (Vec::new(), Vec::new());

@@ -19,6 +19,14 @@ pub struct ClusterOptions {
     /// protocol) or `navi-rules` (in-process rules).
     pub emulator: navi_reasoning::emulator::EmulatorConfig,
     pub redis_url: Option<String>,
+    /// Calls in flight to the emulator backbone at once (the backbone limiter's
+    /// `max_concurrency`; 8 is the per-backbone default).
+    pub vlm_concurrency: usize,
+    /// Whether the emulator grounds its answers in this node's perception service.
+    /// Off, it answers from the prompt alone (direction-only rankings), as a hosted
+    /// VLM would cost this node nothing but the request: the load test uses that to
+    /// measure the node's own cost.
+    pub emulator_evidence: bool,
 }
 
 pub struct Cluster {
@@ -142,7 +150,10 @@ impl Cluster {
             .iter()
             .find(|(n, _)| *n == "perception")
             .map(|(_, a)| format!("http://{a}"));
-        let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match &perception_url {
+        let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match perception_url
+            .as_ref()
+            .filter(|_| opts.emulator_evidence)
+        {
             Some(url) => std::sync::Arc::new(navi_reasoning::perception::PerceptionEvidence::new(
                 navi_service::runner::connect_lazy(url)?,
                 "",
@@ -172,11 +183,13 @@ impl Cluster {
         rcfg.redis_url = opts.redis_url.clone();
         rcfg.cache_enabled = opts.redis_url.is_some();
         rcfg.perception_url = perception_url.clone();
-        rcfg.backbones.push(navi_reasoning::BackboneConfig::openai(
+        let mut backbone = navi_reasoning::BackboneConfig::openai(
             "emulator",
             &format!("http://{emu_addr}/v1"),
             &opts.emulator.model,
-        ));
+        );
+        backbone.max_concurrency = opts.vlm_concurrency.max(1);
+        rcfg.backbones.push(backbone);
         spawn!("reasoning", |stop| navi_reasoning::run(rcfg, l, stop));
 
         let (l, a) = listener().await?;

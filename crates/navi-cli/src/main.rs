@@ -137,6 +137,8 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
                 sim,
                 emulator: navi_reasoning::emulator::EmulatorConfig::default(),
                 redis_url,
+                vlm_concurrency: 8,
+                emulator_evidence: true,
             })
             .await?
         }

@@ -202,6 +202,8 @@ pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result
                 sim,
                 emulator: navi_reasoning::emulator::EmulatorConfig::default(),
                 redis_url: redis_url(),
+                vlm_concurrency: 8,
+                emulator_evidence: true,
             })
             .await
         }

@@ -13,6 +13,8 @@ async fn two_episodes_run_through_every_service() {
         },
         emulator: navi_reasoning::emulator::EmulatorConfig::default(),
         redis_url: None,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
     })
     .await
     .expect("cluster");

@@ -64,6 +64,8 @@ async fn the_cluster_starts_perception_when_the_model_is_shipped() {
         },
         emulator: navi_reasoning::emulator::EmulatorConfig::default(),
         redis_url: None,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
     })
     .await
     .expect("cluster");

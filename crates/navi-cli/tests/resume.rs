@@ -33,6 +33,8 @@ async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
         },
         emulator: navi_reasoning::emulator::EmulatorConfig::default(),
         redis_url: None,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
     })
     .await
     .expect("cluster");

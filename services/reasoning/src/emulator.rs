@@ -140,6 +140,9 @@ pub struct EmulatorStats {
     pub chat_completions: u64,
     pub by_prompt: BTreeMap<String, u64>,
     pub faults: BTreeMap<String, u64>,
+    /// Total simulated model latency slept, in ms: the VLM-latency floor of the
+    /// calls answered (what an episode could not go below with free compute).
+    pub latency_slept_ms: u64,
 }
 
 struct Window {
@@ -152,6 +155,7 @@ pub struct Emulator {
     cfg: EmulatorConfig,
     requests: AtomicU64,
     completions: AtomicU64,
+    slept_ms: AtomicU64,
     counts: Mutex<(BTreeMap<String, u64>, BTreeMap<String, u64>)>,
     rng: Mutex<StdRng>,
     script: Mutex<VecDeque<Fault>>,
@@ -183,6 +187,7 @@ impl Emulator {
             }),
             requests: AtomicU64::new(0),
             completions: AtomicU64::new(0),
+            slept_ms: AtomicU64::new(0),
             counts: Mutex::new((BTreeMap::new(), BTreeMap::new())),
             cfg,
         })
@@ -200,6 +205,7 @@ impl Emulator {
             chat_completions: self.completions.load(Ordering::SeqCst),
             by_prompt: c.0.clone(),
             faults: c.1.clone(),
+            latency_slept_ms: self.slept_ms.load(Ordering::SeqCst),
         }
     }
 
@@ -440,6 +446,10 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
     let delay = s.latency(prompt);
     if !delay.is_zero() {
         tokio::time::sleep(delay).await;
+        s.slept_ms.fetch_add(
+            u64::try_from(delay.as_millis()).unwrap_or(u64::MAX),
+            Ordering::SeqCst,
+        );
     }
     let user_text = text_of(&first_user);
     let content = match (fault, prompt) {
