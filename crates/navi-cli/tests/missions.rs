@@ -91,6 +91,7 @@ async fn rest_mission_reaches_a_terminal_state_with_sse_events() {
         "terminal last: {states:?}"
     );
     let m = h.mission(&key, &mid).await;
+    eprintln!("rest mission outcome: {m}");
     assert_eq!(m["state"], last);
     let used = m["actions_used"].as_u64().expect("actions");
     assert!(
@@ -252,6 +253,7 @@ async fn grpc_missions_run_one_at_a_time_to_terminal_states() {
         .contains(&done.state),
         "terminal: {done:?}"
     );
+    eprintln!("grpc mission outcome: {done:?}");
     assert_eq!(seen.last(), Some(&done.state));
     assert!(
         done.actions_used >= 20 && done.actions_used <= 60,
@@ -419,7 +421,11 @@ async fn disconnect_beyond_grace_fails_with_the_reason() {
         reason.contains("robot link lost") && reason.contains("grace period"),
         "{reason}"
     );
-    assert_eq!(m["actions_used"], 10);
+    // The robot executed 10 actions before it dropped the link; the 10th frame may be
+    // lost with the link, so the mission confirmed 9 or 10, never more.
+    assert_eq!(robot.now().executed, 10);
+    let used = m["actions_used"].as_u64().expect("n");
+    assert!((9..=10).contains(&used), "{used}");
     robot.stop().await;
     h.finish().await;
 }

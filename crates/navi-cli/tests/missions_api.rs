@@ -232,7 +232,7 @@ async fn another_tenants_missions_and_robots_are_not_found_and_unchanged() {
         .await
         .expect_err("b");
     assert_eq!(e.code(), tonic::Code::NotFound);
-    let e = client
+    let e = match client
         .watch_mission(authed(
             &b,
             v1::GetMissionRequest {
@@ -240,8 +240,10 @@ async fn another_tenants_missions_and_robots_are_not_found_and_unchanged() {
             },
         ))
         .await
-        .err()
-        .expect("b");
+    {
+        Ok(_) => panic!("tenant B watched tenant A's mission"),
+        Err(e) => e,
+    };
     assert_eq!(e.code(), tonic::Code::NotFound);
     let l = client
         .list_missions(authed(&b, v1::ListMissionsRequest::default()))
@@ -264,9 +266,11 @@ async fn another_tenants_missions_and_robots_are_not_found_and_unchanged() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_problem_details_and_keys_are_enforced() {
-    let mut cfg = MissionsConfig::default();
-    cfg.rate_per_s = 0.5;
-    cfg.rate_burst = 40;
+    let cfg = MissionsConfig {
+        rate_per_s: 0.5,
+        rate_burst: 40,
+        ..Default::default()
+    };
     let h = start(fresh_db().await, None, cfg).await;
     let key = h.tenant("acme").await;
     h.register_robot(&key, "r1").await;

@@ -183,6 +183,7 @@ impl Dispatcher {
             navi_orchestrator::run_episode_with(&mut body, &mut services, &cfg, &mut sink, &[])
                 .await;
         let used = body.executed.load(Ordering::SeqCst);
+        self.store.set_actions_used(mission, used).await?;
         if *cancel.borrow() {
             return Ok((
                 MissionState::Cancelled,

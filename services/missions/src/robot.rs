@@ -264,7 +264,7 @@ pub async fn run_robot(
                     if tx.send(ack).await.is_err() {
                         break false;
                     }
-                    if opts.drop_every > 0 && executed % u64::from(opts.drop_every) == 0 {
+                    if opts.drop_every > 0 && executed.is_multiple_of(u64::from(opts.drop_every)) {
                         status.send_modify(|s| s.frames_dropped += 1);
                     } else if tx
                         .send(frame_msg(next(), &frame, last_executed))

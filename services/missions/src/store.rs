@@ -735,6 +735,16 @@ impl MissionStore {
         Ok(())
     }
 
+    /// The actions a mission used, as its body counted them.
+    pub async fn set_actions_used(&self, id: Uuid, actions: u32) -> Result<(), MissionsError> {
+        sqlx::query("UPDATE missions SET actions_used = $2 WHERE id = $1")
+            .bind(id)
+            .bind(actions as i32)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
     pub async fn graph(
         &self,
         tenant: Uuid,
