@@ -90,6 +90,26 @@ pub enum Command {
     /// Health check for containers: exits 0 when every address answers (gRPC health
     /// SERVING, or HTTP 200 with `--http`).
     Health(crate::health::HealthArgs),
+    /// Serves the fleet missions API (REST + gRPC Missions and RobotLink) with every
+    /// agent service in this process, on Postgres.
+    Serve(crate::missions::ServeArgs),
+    /// Tenant administration on the database.
+    Tenant {
+        #[command(subcommand)]
+        what: crate::missions::TenantCmd,
+    },
+    /// Robot administration over the missions API.
+    Robot {
+        #[command(subcommand)]
+        what: crate::missions::RobotCmd,
+    },
+    /// The key's robots with their connection state.
+    Robots(crate::missions::Operator),
+    /// Missions over the missions API: submit, watch, get, cancel, list.
+    Mission {
+        #[command(subcommand)]
+        what: crate::missions::MissionCmd,
+    },
 }
 
 /// The real R2R-CE instructions shipped beside the repository.

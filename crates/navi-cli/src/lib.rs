@@ -6,4 +6,5 @@ pub mod backtrack_eval;
 pub mod cli;
 pub mod cluster;
 pub mod health;
+pub mod missions;
 pub mod sweep;

@@ -261,6 +261,11 @@ fn main() -> anyhow::Result<()> {
     let _telemetry = telemetry()?;
     match cli.command {
         Command::Health(_) => Ok(()),
+        Command::Serve(a) => rt.block_on(navi_cli::missions::serve(a)),
+        Command::Tenant { what } => rt.block_on(navi_cli::missions::tenant(what)),
+        Command::Robot { what } => rt.block_on(navi_cli::missions::robot(what)),
+        Command::Robots(op) => rt.block_on(navi_cli::missions::robots(op)),
+        Command::Mission { what } => rt.block_on(navi_cli::missions::mission(what)),
         Command::Services { json } => print_services(json),
         Command::Sweep(args) => rt.block_on(navi_cli::sweep::sweep(args)),
         Command::Worker(args) => rt.block_on(navi_cli::sweep::worker(args)),
