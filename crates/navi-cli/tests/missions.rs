@@ -388,6 +388,14 @@ async fn disconnect_within_grace_pauses_then_resumes_and_completes() {
             .any(|e| e.message.contains("resumed")),
         "resumed after the pause: {events:?}"
     );
+    // Back online, the robot turned once in place and the six views were associated
+    // with the mission's anchor graph (the first scan made at least one anchor).
+    assert!(
+        events[paused..].iter().any(|e| e
+            .message
+            .starts_with("relocalised after the reconnection by place association: ")),
+        "relocalised: {events:?}"
+    );
     robot.stop().await;
     h.finish().await;
 }

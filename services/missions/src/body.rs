@@ -10,10 +10,12 @@ use crate::store::{MissionState, MissionStore};
 use navi_domain::{Action, BodySpec};
 use navi_orchestrator::body::{Body, BodyError};
 use navi_proto::v1;
+use navi_proto::v1::place_client::PlaceClient;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 use tokio::sync::watch;
+use tonic::transport::Channel;
 use uuid::Uuid;
 
 #[derive(Debug, Clone)]
@@ -48,6 +50,13 @@ pub struct RobotBody {
     cfg: BodyConfig,
     /// Actions executed, for the mission's progress.
     pub executed: Arc<AtomicU32>,
+    /// The mission's anchors so far (filled by the mission's cycle sink), against
+    /// which the body relocalises after a reconnection.
+    pub anchors: Arc<std::sync::Mutex<Vec<v1::AnchorCandidate>>>,
+    place: Option<PlaceClient<Channel>>,
+    /// Set by a reconnection; the next completed action is followed by a full turn
+    /// in place (six views) and an association against `anchors`.
+    relocalise: bool,
 }
 
 fn cancelled() -> BodyError {
@@ -68,6 +77,7 @@ impl RobotBody {
         max_actions: u32,
         cancel: watch::Receiver<bool>,
         cfg: BodyConfig,
+        place: Option<PlaceClient<Channel>>,
     ) -> Result<RobotBody, MissionsError> {
         let mut status = slot.status();
         let deadline = tokio::time::Instant::now() + cfg.grace;
@@ -98,6 +108,9 @@ impl RobotBody {
             cancel,
             cfg,
             executed: Arc::new(AtomicU32::new(0)),
+            anchors: Arc::new(std::sync::Mutex::new(Vec::new())),
+            place,
+            relocalise: false,
         })
     }
 
@@ -125,6 +138,7 @@ impl RobotBody {
         };
         match back {
             Ok(_) => {
+                self.relocalise = true;
                 let _ = self
                     .store
                     .transition(
@@ -173,6 +187,87 @@ impl Body for RobotBody {
     }
 
     async fn act(&mut self, action: Action) -> Result<&v1::Image, BodyError> {
+        self.step(action).await?;
+        if self.relocalise && !self.over {
+            self.relocalise = false;
+            self.relocalise_here().await?;
+        }
+        Ok(&self.frame)
+    }
+}
+
+impl RobotBody {
+    /// After a reconnection: a full turn in place (the heading the loop tracks is
+    /// unchanged), the six views as a visit, and Place.Associate against the
+    /// mission's anchors. The result is a mission event; the loop goes on from the
+    /// same heading with the frame after the turn.
+    async fn relocalise_here(&mut self) -> Result<(), BodyError> {
+        let per_view = (60.0 / self.spec.turn_step_deg).round().max(1.0) as u32;
+        let candidates = self.anchors.lock().map(|a| a.clone()).unwrap_or_default();
+        let Some(mut place) = self.place.clone() else {
+            return Ok(());
+        };
+        if candidates.is_empty() || self.remaining <= 6 * per_view {
+            self.note("reconnected: no relocalisation (no anchor yet, or too few actions left)")
+                .await;
+            return Ok(());
+        }
+        let mut views = vec![v1::View {
+            image: Some(self.frame.clone()),
+            yaw_in_scan_deg: 0.0,
+        }];
+        for k in 1..=6u32 {
+            for _ in 0..per_view {
+                self.step(Action::TurnLeft).await?;
+                if self.over {
+                    return Ok(());
+                }
+            }
+            if k < 6 {
+                views.push(v1::View {
+                    image: Some(self.frame.clone()),
+                    yaw_in_scan_deg: f64::from(k * 60),
+                });
+            }
+        }
+        let visit = place
+            .build_visit(v1::BuildVisitRequest {
+                scan: Some(v1::Scan { views }),
+                semantics: None,
+            })
+            .await?
+            .into_inner()
+            .visit;
+        let assoc = place
+            .associate(v1::AssociateRequest { visit, candidates })
+            .await?
+            .into_inner();
+        use v1::associate_response::Decision;
+        let what = match assoc.decision {
+            Some(Decision::Same(s)) => format!(
+                "SAME as anchor {} (view shift {})",
+                s.anchor_id, s.view_shift
+            ),
+            Some(Decision::NewPlace(_)) => "NEW: not at a known anchor".to_string(),
+            Some(Decision::Ambiguous(a)) => {
+                format!("AMBIGUOUS between {}", a.anchor_ids.join(", "))
+            }
+            None => "no decision".to_string(),
+        };
+        self.note(&format!(
+            "relocalised after the reconnection by place association: {what}"
+        ))
+        .await;
+        Ok(())
+    }
+
+    async fn note(&self, message: &str) {
+        if let Err(e) = self.store.note(self.mission, message).await {
+            tracing::warn!(mission = %self.mission, error = %e, "mission event not recorded");
+        }
+    }
+
+    async fn step(&mut self, action: Action) -> Result<(), BodyError> {
         if *self.cancel.borrow() {
             return Err(cancelled());
         }
@@ -236,6 +331,6 @@ impl Body for RobotBody {
         if action == Action::Stop || self.remaining == 0 {
             self.over = true;
         }
-        Ok(&self.frame)
+        Ok(())
     }
 }

@@ -157,6 +157,7 @@ impl Dispatcher {
             m.parameters.max_actions,
             cancel.clone(),
             self.body.clone(),
+            Some(self.services.place.clone()),
         )
         .await
         {
@@ -176,6 +177,7 @@ impl Dispatcher {
             mission,
             anchors: 0,
             executed: body.executed.clone(),
+            graph: body.anchors.clone(),
         };
         let mut services = self.services.clone();
         let cfg = m.parameters.agent_config();
@@ -226,6 +228,8 @@ struct MissionSink {
     mission: Uuid,
     anchors: u32,
     executed: Arc<AtomicU32>,
+    /// The body's copy of the anchors, for relocalisation after a reconnection.
+    graph: Arc<Mutex<Vec<navi_proto::v1::AnchorCandidate>>>,
 }
 
 #[tonic::async_trait]
@@ -240,6 +244,18 @@ impl CycleSink for MissionSink {
         _extras: &CycleExtras,
     ) -> Result<(), String> {
         self.anchors += record.anchors.len() as u32;
+        if let Ok(mut g) = self.graph.lock() {
+            for a in &record.anchors {
+                if let Ok(d) = <navi_proto::v1::VisitDescriptor as prost::Message>::decode(
+                    a.descriptor.as_slice(),
+                ) {
+                    g.push(navi_proto::v1::AnchorCandidate {
+                        anchor_id: a.anchor_id.clone(),
+                        canonical: Some(d),
+                    });
+                }
+            }
+        }
         let decisions: Vec<String> = record
             .decisions
             .iter()

@@ -735,6 +735,22 @@ impl MissionStore {
         Ok(())
     }
 
+    /// An event in the mission's current state.
+    pub async fn note(&self, id: Uuid, message: &str) -> Result<(), MissionsError> {
+        let mut tx = self.pool.begin().await?;
+        let state: Option<String> =
+            sqlx::query_scalar("SELECT state FROM missions WHERE id = $1 FOR UPDATE")
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+        let state = state
+            .and_then(|s| MissionState::parse(&s))
+            .ok_or_else(|| MissionsError::NotFound("mission".into()))?;
+        add_event(&mut tx, id, state, message).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
     /// The actions a mission used, as its body counted them.
     pub async fn set_actions_used(&self, id: Uuid, actions: u32) -> Result<(), MissionsError> {
         sqlx::query("UPDATE missions SET actions_used = $2 WHERE id = $1")
