@@ -54,6 +54,15 @@ setup_ort() {
   rm -rf "$tmp"
 }
 
+# The missions test validates /openapi.json with the PyPI openapi-spec-validator.
+OPENAPI_VALIDATOR_VERSION="0.9.0"
+setup_openapi_validator() {
+  if python3 -c "import openapi_spec_validator" 2>/dev/null; then return; fi
+  log "installing openapi-spec-validator $OPENAPI_VALIDATOR_VERSION from PyPI"
+  python3 -m pip install -q --break-system-packages "openapi-spec-validator==$OPENAPI_VALIDATOR_VERSION" 2>/dev/null \
+    || python3 -m pip install -q "openapi-spec-validator==$OPENAPI_VALIDATOR_VERSION"
+}
+
 pg_up() { (exec 3<>/dev/tcp/127.0.0.1/5432) 2>/dev/null; }
 redis_up() { (exec 3<>/dev/tcp/127.0.0.1/6379) 2>/dev/null; }
 
@@ -98,6 +107,7 @@ setup_redis() {
 setup() {
   setup_apt
   setup_ort
+  setup_openapi_validator
   setup_postgres
   setup_redis
   export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$ORT_DIR/libonnxruntime.so}"

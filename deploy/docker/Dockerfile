@@ -14,7 +14,7 @@
 
 # Every binary of the workspace ([[bin]] targets); crates/navi-cli/tests/deploy_config.rs
 # checks this list against the Cargo.toml files.
-ARG NAVI_BINARIES="navi navi-sim navi-perception navi-localnav navi-place navi-reasoning navi-vlm-emulator"
+ARG NAVI_BINARIES="navi navi-sim navi-perception navi-localnav navi-place navi-reasoning navi-vlm-emulator navi-robot"
 
 FROM debian:bookworm-slim AS onnxruntime
 RUN apt-get update \

@@ -497,3 +497,60 @@ async fn cancel_mid_segment_stops_the_robot_within_one_step() {
     robot.stop().await;
     h.finish().await;
 }
+
+/// Episode 4 of the built-in val_unseen split is one the agent completes over the
+/// robot link (found by running episodes 0-4 as missions: 0-3 spend their 500 actions,
+/// 4 commits its terminal sub-goal and stops). The mission succeeds exactly then, and
+/// the robot's STOP was its last action. The evaluator (test side only) is asked how
+/// close the stop was, and the figure printed; the mission does not depend on it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_the_agent_completes_succeeds() {
+    let h = start(
+        fresh_db().await,
+        Some(start_cluster().await),
+        cfg_with_grace(5000),
+    )
+    .await;
+    let key = h.tenant("acme").await;
+    let (id, cred) = h.register_robot(&key, "r1").await;
+    let robot = h.robot(&id, &cred, "4", |_| {});
+    h.wait_robot(&key, "r1", "ONLINE").await;
+    let instruction = wait_instruction(&robot).await;
+    let params = serde_json::json!({"backbone": "emulator", "max_actions": 500});
+    let r = h
+        .submit(
+            &key,
+            serde_json::json!({"robot": "r1", "instruction": instruction, "parameters": params}),
+            None,
+        )
+        .await;
+    let mid = r.json::<serde_json::Value>().await.expect("json")["id"]
+        .as_str()
+        .expect("id")
+        .to_string();
+    let m = h.wait_for(&key, &mid, 600, terminal).await;
+    let used = m["actions_used"].as_u64().expect("n");
+    let session = robot.now().session_id;
+    let mut eval = h.cluster.as_ref().expect("cluster").eval.clone();
+    let metrics = eval
+        .episode_metrics(v1::EpisodeMetricsRequest {
+            session_id: session,
+        })
+        .await
+        .expect("metrics")
+        .into_inner();
+    eprintln!(
+        "completed mission: {m}; evaluator: success {} distance {:.2} m",
+        metrics.success, metrics.distance_to_goal_m
+    );
+    assert_eq!(m["state"], "succeeded", "{m}");
+    assert!(used < 500, "stopped before the budget: {used}");
+    assert_eq!(robot.now().executed, used);
+    assert_eq!(
+        u64::from(metrics.steps),
+        used,
+        "the simulator saw exactly the mission's actions"
+    );
+    robot.stop().await;
+    h.finish().await;
+}

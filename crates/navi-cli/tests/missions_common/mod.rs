@@ -53,7 +53,7 @@ fn idle_services() -> navi_orchestrator::Services {
 pub async fn start_cluster() -> Cluster {
     Cluster::start(ClusterOptions {
         sim: navi_sim::SimConfig {
-            episodes_per_split: 4,
+            episodes_per_split: 5,
             max_actions: 5000,
             ..navi_sim::SimConfig::default()
         },
