@@ -90,6 +90,18 @@ async fn rest_mission_reaches_a_terminal_state_with_sse_events() {
         matches!(last, "succeeded" | "failed"),
         "terminal last: {states:?}"
     );
+    // Last-Event-ID resumes the feed after that event: only the terminal one is left.
+    let resumed = h
+        .client
+        .get(h.url(&format!("/v1/missions/{mid}/events")))
+        .bearer_auth(&key)
+        .header("Last-Event-ID", (seqs[seqs.len() - 1] - 1).to_string())
+        .send()
+        .await
+        .expect("sse");
+    let tail = read_sse(resumed).await;
+    assert_eq!(tail.len(), 1, "{tail:?}");
+    assert_eq!(tail[0]["state"], last);
     let m = h.mission(&key, &mid).await;
     eprintln!("rest mission outcome: {m}");
     assert_eq!(m["state"], last);

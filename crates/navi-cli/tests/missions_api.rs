@@ -273,7 +273,7 @@ async fn bad_input_gets_problem_details_and_keys_are_enforced() {
     };
     let h = start(fresh_db().await, None, cfg).await;
     let key = h.tenant("acme").await;
-    h.register_robot(&key, "r1").await;
+    let (_, robot_credential) = h.register_robot(&key, "r1").await;
     let post = |body: &'static str| {
         h.client
             .post(h.url("/v1/missions"))
@@ -389,7 +389,17 @@ async fn bad_input_gets_problem_details_and_keys_are_enforced() {
         405,
     )
     .await;
-    // Keys: missing, malformed, wrong secret, revoked, lacking scope.
+    // Keys: missing, malformed, wrong secret, a robot's credential, revoked, lacking scope.
+    problem(
+        h.client
+            .get(h.url("/v1/missions"))
+            .bearer_auth(&robot_credential)
+            .send()
+            .await
+            .expect("get"),
+        401,
+    )
+    .await;
     problem(
         h.client
             .get(h.url("/v1/missions"))
@@ -508,7 +518,10 @@ async fn bad_input_gets_problem_details_and_keys_are_enforced() {
 /// mis-sized frames, acks of actions never sent each end the stream with a status.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_robot_link_refuses_bad_credentials_and_bad_frames() {
-    let h = start(fresh_db().await, None, MissionsConfig::default()).await;
+    let mut cfg = MissionsConfig::default();
+    cfg.link.heartbeat_timeout = Duration::from_secs(1);
+    cfg.link.heartbeat_interval = Duration::from_millis(200);
+    let h = start(fresh_db().await, None, cfg).await;
     let key = h.tenant("acme").await;
     let (id, cred) = h.register_robot(&key, "r1").await;
     let ch = navi_service::runner::endpoint(&format!("http://{}", h.grpc))
@@ -641,6 +654,13 @@ async fn the_robot_link_refuses_bad_credentials_and_bad_frames() {
         Some(v1::server_message::Msg::Welcome(_))
     ));
     h.wait_robot(&key, "r1", "ONLINE").await;
+    // Silent past the heartbeat timeout: CONNECTIONBROKEN.
+    h.wait_robot(&key, "r1", "CONNECTIONBROKEN").await;
+    // An operator key is no robot credential.
+    assert_eq!(
+        open(&mut link, vec![hello(&key), fs.clone()]).await.code(),
+        tonic::Code::Unauthenticated
+    );
     drop(tx);
     drop(s);
     h.finish().await;
@@ -768,6 +788,81 @@ async fn a_queued_mission_survives_a_restart_and_runs() {
         robot.now().executed,
         done["actions_used"].as_u64().expect("n")
     );
+    robot.stop().await;
+    h.finish().await;
+}
+
+/// The service stops while a mission runs: the links end with UNAVAILABLE, the next
+/// process queues the mission again, the robot reconnects by itself and the mission
+/// runs to a terminal state from the robot's current place.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_running_mission_is_queued_again_after_a_restart_and_finishes() {
+    let h = start(
+        fresh_db().await,
+        Some(start_cluster().await),
+        MissionsConfig::default(),
+    )
+    .await;
+    let key = h.tenant("acme").await;
+    let (id, cred) = h.register_robot(&key, "r1").await;
+    let grpc = h.grpc;
+    let robot = h.robot(&id, &cred, "0", |o| {
+        o.reconnect_delay = Duration::from_millis(300)
+    });
+    h.wait_robot(&key, "r1", "ONLINE").await;
+    let m: serde_json::Value = h
+        .submit(&key, serde_json::json!({"robot": "r1", "instruction": "walk to the sofa and stop", "parameters": quick_params(80)}), None)
+        .await
+        .json()
+        .await
+        .expect("json");
+    let mid = m["id"].as_str().expect("id").to_string();
+    while robot.now().executed < 10 {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let stopped = tokio::time::Instant::now();
+    let (db, cluster) = h.stop().await;
+    assert!(
+        stopped.elapsed() < Duration::from_secs(5),
+        "shutdown is not held by the robot link"
+    );
+    let before: String = sqlx::query_scalar("SELECT state FROM missions WHERE id = $1::uuid")
+        .bind(&mid)
+        .fetch_one(&db.pool)
+        .await
+        .expect("state");
+    assert_eq!(
+        before, "running",
+        "an interrupted mission stays active in the store"
+    );
+    // The robot reconnects to the same address: start the next process there.
+    let h = start_on(db, cluster, MissionsConfig::default(), grpc).await;
+    let done = h.wait_for(&key, &mid, 300, terminal).await;
+    assert!(
+        matches!(done["state"].as_str(), Some("succeeded" | "failed")),
+        "{done}"
+    );
+    let events = h
+        .store
+        .events(
+            h.store
+                .mission_any(mid.parse().expect("uuid"))
+                .await
+                .expect("m")
+                .expect("m")
+                .0,
+            mid.parse().expect("uuid"),
+            0,
+        )
+        .await
+        .expect("events");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.message.starts_with("orchestrator restarted")),
+        "{events:?}"
+    );
+    assert!(robot.now().connections >= 2);
     robot.stop().await;
     h.finish().await;
 }

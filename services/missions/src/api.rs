@@ -18,6 +18,8 @@ pub struct Api {
     pub auth: Authenticator,
     pub hub: Arc<Hub>,
     pub dispatcher: Arc<Dispatcher>,
+    /// True once the service is shutting down: event feeds end.
+    pub stopping: tokio::sync::watch::Receiver<bool>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -22,6 +22,9 @@ pub struct Dispatcher {
     body: BodyConfig,
     cancels: Mutex<HashMap<Uuid, (watch::Sender<bool>, Uuid)>>,
     busy: Mutex<HashSet<Uuid>>,
+    /// Running missions, aborted at shutdown (their rows stay active, and the next
+    /// process queues them again).
+    tasks: Mutex<Vec<tokio::task::AbortHandle>>,
     pub wake: Notify,
 }
 
@@ -39,6 +42,7 @@ impl Dispatcher {
             body,
             cancels: Mutex::new(HashMap::new()),
             busy: Mutex::new(HashSet::new()),
+            tasks: Mutex::new(Vec::new()),
             wake: Notify::new(),
         })
     }
@@ -78,6 +82,11 @@ impl Dispatcher {
                 _ = tokio::time::sleep(Duration::from_secs(1)) => {}
             }
         }
+        if let Ok(mut t) = self.tasks.lock() {
+            for h in t.drain(..) {
+                h.abort();
+            }
+        }
     }
 
     async fn dispatch_ready(self: Arc<Self>) -> Result<(), MissionsError> {
@@ -105,7 +114,7 @@ impl Dispatcher {
                 c.insert(mission, (tx, robot));
             }
             let me = self.clone();
-            tokio::spawn(async move {
+            let task = tokio::spawn(async move {
                 let end = me.run_mission(mission, robot, rx).await;
                 let (state, reason, message) = match end {
                     Ok(t) => t,
@@ -123,6 +132,10 @@ impl Dispatcher {
                 }
                 me.wake.notify_one();
             });
+            if let Ok(mut t) = self.tasks.lock() {
+                t.retain(|h| !h.is_finished());
+                t.push(task.abort_handle());
+            }
         }
         Ok(())
     }

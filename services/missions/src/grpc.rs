@@ -209,7 +209,7 @@ impl v1::missions_server::Missions for MissionsService {
                         return;
                     }
                 }
-                if terminal {
+                if terminal || *api.stopping.borrow() {
                     return;
                 }
                 tokio::time::sleep(Duration::from_millis(200)).await;

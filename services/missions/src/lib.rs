@@ -80,13 +80,14 @@ pub async fn run(
     let hub = link::Hub::new(store.clone(), cfg.link.clone());
     let dispatcher =
         dispatch::Dispatcher::new(store.clone(), hub.clone(), services, cfg.body.clone());
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let api = Arc::new(api::Api {
         store: store.clone(),
         auth: auth::Authenticator::new(store.clone(), cfg.rate_per_s, cfg.rate_burst),
         hub: hub.clone(),
         dispatcher: dispatcher.clone(),
+        stopping: stop_rx.clone(),
     });
-    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let stopped = move || {
         let mut rx = stop_rx.clone();
         async move {
@@ -125,8 +126,11 @@ pub async fn run(
         }
     });
     shutdown.await;
+    // Missions first (so that they do not see the links go), then the links, so that
+    // the gRPC server's graceful shutdown is not held by robot streams.
     let _ = stop_tx.send(true);
     let _ = d.await;
+    hub.close_all();
     h.await??;
     g.await??;
     Ok(())

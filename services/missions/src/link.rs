@@ -178,6 +178,25 @@ impl Hub {
             .unwrap_or(ConnState::Offline)
     }
 
+    /// Ends every robot link with UNAVAILABLE (shutdown): the robots reconnect to the
+    /// next process.
+    pub fn close_all(&self) {
+        let slots: Vec<Arc<RobotSlot>> = match self.slots.lock() {
+            Ok(m) => m.values().cloned().collect(),
+            Err(_) => return,
+        };
+        for slot in slots {
+            if let Ok(mut c) = slot.conn.lock()
+                && let Some(conn) = c.take()
+            {
+                let _ = conn
+                    .tx
+                    .try_send(Err(Status::unavailable("orchestrator shutting down")));
+            }
+            slot.status.send_modify(|s| s.state = ConnState::Offline);
+        }
+    }
+
     pub fn spec_of(&self, robot: Uuid) -> Option<BodySpec> {
         self.slot(robot).and_then(|s| s.spec())
     }

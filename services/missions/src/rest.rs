@@ -423,7 +423,7 @@ async fn events(
                     .data(data.to_string());
                 return Some((Ok::<_, Infallible>(ev), f));
             }
-            if f.done {
+            if f.done || *f.api.stopping.borrow() {
                 return None;
             }
             match f.api.events(&f.principal, f.id, f.after).await {

@@ -66,12 +66,43 @@ pub async fn start_cluster() -> Cluster {
 
 /// The missions service on `db`, with the agent cluster when `cluster` is given.
 pub async fn start(db: TestDatabase, cluster: Option<Cluster>, cfg: MissionsConfig) -> Harness {
+    let (g, _) = listener().await;
+    start_with(db, cluster, cfg, g).await
+}
+
+/// The same with gRPC on a given address (a restarted service where robots reconnect).
+pub async fn start_on(
+    db: TestDatabase,
+    cluster: Option<Cluster>,
+    cfg: MissionsConfig,
+    grpc: SocketAddr,
+) -> Harness {
+    let mut tries = 0;
+    let g = loop {
+        match tokio::net::TcpListener::bind(grpc).await {
+            Ok(l) => break l,
+            Err(e) => {
+                tries += 1;
+                assert!(tries < 100, "rebinding {grpc}: {e}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    };
+    start_with(db, cluster, cfg, g).await
+}
+
+async fn start_with(
+    db: TestDatabase,
+    cluster: Option<Cluster>,
+    cfg: MissionsConfig,
+    g: tokio::net::TcpListener,
+) -> Harness {
+    let grpc = g.local_addr().expect("addr");
     navi_reasoning::openai::install_tls_provider();
     let services = cluster
         .as_ref()
         .map(|c| c.services.clone())
         .unwrap_or_else(idle_services);
-    let (g, grpc) = listener().await;
     let (h, http) = listener().await;
     let (tx, rx) = oneshot::channel::<()>();
     let pool = db.pool.clone();
