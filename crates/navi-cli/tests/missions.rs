@@ -566,3 +566,81 @@ async fn a_mission_the_agent_completes_succeeds() {
     robot.stop().await;
     h.finish().await;
 }
+
+/// The operator pauses a running mission: the robot gets PAUSE and no further order
+/// (at most the one in flight), resume goes on to a terminal state.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pause_holds_the_robot_and_resume_goes_on() {
+    let h = start(
+        fresh_db().await,
+        Some(start_cluster().await),
+        cfg_with_grace(5000),
+    )
+    .await;
+    let key = h.tenant("acme").await;
+    let (id, cred) = h.register_robot(&key, "r1").await;
+    let robot = h.robot(&id, &cred, "0", |o| o.delay = Duration::from_millis(30));
+    h.wait_robot(&key, "r1", "ONLINE").await;
+    let r = h
+        .submit(&key, serde_json::json!({"robot": "r1", "instruction": "walk to the kitchen", "parameters": quick_params(60)}), None)
+        .await;
+    let mid = r.json::<serde_json::Value>().await.expect("json")["id"]
+        .as_str()
+        .expect("id")
+        .to_string();
+    // Resuming a mission that is not paused is a conflict.
+    h.wait_for(&key, &mid, 120, |m| m["state"] == "running")
+        .await;
+    let c = h
+        .client
+        .post(h.url(&format!("/v1/missions/{mid}/resume")))
+        .bearer_auth(&key)
+        .send()
+        .await
+        .expect("resume");
+    assert_eq!(c.status(), 409);
+    while robot.now().executed < 10 {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let p = h
+        .client
+        .post(h.url(&format!("/v1/missions/{mid}/pause")))
+        .bearer_auth(&key)
+        .send()
+        .await
+        .expect("pause");
+    assert_eq!(p.status(), 200);
+    assert_eq!(
+        p.json::<serde_json::Value>().await.expect("json")["state"],
+        "paused"
+    );
+    let at_pause = robot.now().executed;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let held = robot.now();
+    assert!(
+        held.executed <= at_pause + 1,
+        "held: {} after {at_pause}",
+        held.executed
+    );
+    assert_eq!(held.pauses, 1);
+    assert_eq!(h.mission(&key, &mid).await["state"], "paused");
+    let r = h
+        .client
+        .post(h.url(&format!("/v1/missions/{mid}/resume")))
+        .bearer_auth(&key)
+        .send()
+        .await
+        .expect("resume");
+    assert_eq!(r.status(), 200);
+    let m = h.wait_for(&key, &mid, 300, terminal).await;
+    assert!(
+        matches!(m["state"].as_str(), Some("succeeded" | "failed")),
+        "{m}"
+    );
+    let s = robot.now();
+    assert_eq!(s.resumes, 1);
+    assert!(s.executed > held.executed, "it went on after the resume");
+    assert_eq!(s.executed, m["actions_used"].as_u64().expect("n"));
+    robot.stop().await;
+    h.finish().await;
+}

@@ -138,6 +138,54 @@ impl Api {
         Ok(m)
     }
 
+    /// Pauses (`paused`) or resumes a running mission of the caller's tenant.
+    pub async fn set_paused(
+        &self,
+        p: &Principal,
+        id: &str,
+        paused: bool,
+    ) -> Result<Mission, MissionsError> {
+        p.require(scope::WRITE)?;
+        let id = parse_id(id, "mission")?;
+        let m = self
+            .store
+            .mission(p.tenant, id)
+            .await?
+            .ok_or_else(|| MissionsError::NotFound(format!("mission {id}")))?;
+        let (from, to, verb) = if paused {
+            (MissionState::Running, MissionState::Paused, "paused")
+        } else {
+            (MissionState::Paused, MissionState::Running, "resumed")
+        };
+        if m.state != from || !self.dispatcher.set_paused(id, paused) {
+            return Err(MissionsError::Conflict(format!(
+                "a {} mission cannot be {verb} (it is {})",
+                from.as_str(),
+                m.state.as_str()
+            )));
+        }
+        self.store
+            .transition(id, to, &format!("{verb} by the operator"), None)
+            .await?;
+        self.store
+            .audit(
+                p.tenant,
+                &p.key_id,
+                if paused {
+                    "mission.pause"
+                } else {
+                    "mission.resume"
+                },
+                Some(id),
+                "",
+            )
+            .await?;
+        self.store
+            .mission(p.tenant, id)
+            .await?
+            .ok_or_else(|| MissionsError::NotFound(format!("mission {id}")))
+    }
+
     pub async fn list(
         &self,
         p: &Principal,

@@ -57,6 +57,8 @@ pub struct RobotBody {
     /// Set by a reconnection; the next completed action is followed by a full turn
     /// in place (six views) and an association against `anchors`.
     relocalise: bool,
+    /// Held by the operator: no order goes out while true.
+    pause: watch::Receiver<bool>,
 }
 
 fn cancelled() -> BodyError {
@@ -78,6 +80,7 @@ impl RobotBody {
         cancel: watch::Receiver<bool>,
         cfg: BodyConfig,
         place: Option<PlaceClient<Channel>>,
+        pause: watch::Receiver<bool>,
     ) -> Result<RobotBody, MissionsError> {
         let mut status = slot.status();
         let deadline = tokio::time::Instant::now() + cfg.grace;
@@ -111,6 +114,7 @@ impl RobotBody {
             anchors: Arc::new(std::sync::Mutex::new(Vec::new())),
             place,
             relocalise: false,
+            pause,
         })
     }
 
@@ -268,6 +272,16 @@ impl RobotBody {
     }
 
     async fn step(&mut self, action: Action) -> Result<(), BodyError> {
+        while *self.pause.borrow_and_update() {
+            tokio::select! {
+                r = self.pause.changed() => {
+                    if r.is_err() {
+                        break;
+                    }
+                }
+                _ = wait_cancel(&mut self.cancel) => return Err(cancelled()),
+            }
+        }
         if *self.cancel.borrow() {
             return Err(cancelled());
         }

@@ -15,12 +15,15 @@ use std::time::Duration;
 use tokio::sync::{Notify, watch};
 use uuid::Uuid;
 
+/// A running mission's cancel signal, robot and pause signal.
+type Control = (watch::Sender<bool>, Uuid, watch::Sender<bool>);
+
 pub struct Dispatcher {
     store: MissionStore,
     hub: Arc<Hub>,
     services: Services,
     body: BodyConfig,
-    cancels: Mutex<HashMap<Uuid, (watch::Sender<bool>, Uuid)>>,
+    cancels: Mutex<HashMap<Uuid, Control>>,
     busy: Mutex<HashSet<Uuid>>,
     /// Running missions, aborted at shutdown (their rows stay active, and the next
     /// process queues them again).
@@ -50,7 +53,7 @@ impl Dispatcher {
     /// Signals a running mission to stop (the store already has the request).
     pub fn cancel(&self, mission: Uuid) {
         let robot = match self.cancels.lock() {
-            Ok(m) => m.get(&mission).map(|(tx, robot)| {
+            Ok(m) => m.get(&mission).map(|(tx, robot, _)| {
                 let _ = tx.send(true);
                 *robot
             }),
@@ -64,6 +67,30 @@ impl Dispatcher {
                 mission,
             ));
         }
+    }
+
+    /// Holds (true) or releases (false) a mission running here; tells its robot with
+    /// a PAUSE / RESUME instant action. False when no such mission runs here.
+    pub fn set_paused(&self, mission: Uuid, paused: bool) -> bool {
+        let robot = match self.cancels.lock() {
+            Ok(m) => m.get(&mission).map(|(_, robot, p)| {
+                let _ = p.send(paused);
+                *robot
+            }),
+            Err(_) => None,
+        };
+        let Some(robot) = robot else {
+            return false;
+        };
+        if let Some(slot) = self.hub.slot(robot) {
+            let kind = if paused {
+                navi_proto::v1::InstantActionKind::Pause
+            } else {
+                navi_proto::v1::InstantActionKind::Resume
+            };
+            slot.send(crate::link::instant(kind, mission));
+        }
+        true
     }
 
     /// Runs until `shutdown`: wakes on submissions, robots coming online, finished
@@ -110,12 +137,13 @@ impl Dispatcher {
                 b.insert(robot);
             }
             let (tx, rx) = watch::channel(false);
+            let (pause_tx, pause_rx) = watch::channel(false);
             if let Ok(mut c) = self.cancels.lock() {
-                c.insert(mission, (tx, robot));
+                c.insert(mission, (tx, robot, pause_tx));
             }
             let me = self.clone();
             let task = tokio::spawn(async move {
-                let end = me.run_mission(mission, robot, rx).await;
+                let end = me.run_mission(mission, robot, rx, pause_rx).await;
                 let (state, reason, message) = match end {
                     Ok(t) => t,
                     Err(e) => (MissionState::Failed, e.to_string(), format!("failed: {e}")),
@@ -145,6 +173,7 @@ impl Dispatcher {
         mission: Uuid,
         robot: Uuid,
         cancel: watch::Receiver<bool>,
+        pause: watch::Receiver<bool>,
     ) -> Result<(MissionState, String, String), MissionsError> {
         let (_, m) = self
             .store
@@ -171,6 +200,7 @@ impl Dispatcher {
             cancel.clone(),
             self.body.clone(),
             Some(self.services.place.clone()),
+            pause,
         )
         .await
         {

@@ -236,6 +236,12 @@ pub fn document() -> Value {
                 "429".into(),
                 problem_response("rate limit of the key exceeded"),
             );
+            if r.operation_id == "pauseMission" || r.operation_id == "resumeMission" {
+                responses.insert(
+                    "409".into(),
+                    problem_response("the mission is not in a state that allows it"),
+                );
+            }
             op.insert("security".into(), json!([{"bearer": []}]));
         }
         op.insert("responses".into(), Value::Object(responses));

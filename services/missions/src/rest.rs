@@ -90,6 +90,30 @@ pub const ROUTES: &[RouteDoc] = &[
         query: &[],
     },
     RouteDoc {
+        method: "post",
+        path: "/v1/missions/{id}/pause",
+        operation_id: "pauseMission",
+        summary: "Hold a running mission: no further order goes to the robot, which gets a PAUSE instant action",
+        request: None,
+        ok_status: 200,
+        response: "Mission",
+        authenticated: true,
+        path_id: true,
+        query: &[],
+    },
+    RouteDoc {
+        method: "post",
+        path: "/v1/missions/{id}/resume",
+        operation_id: "resumeMission",
+        summary: "Resume a mission the operator paused (RESUME instant action)",
+        request: None,
+        ok_status: 200,
+        response: "Mission",
+        authenticated: true,
+        path_id: true,
+        query: &[],
+    },
+    RouteDoc {
         method: "get",
         path: "/v1/missions/{id}/events",
         operation_id: "missionEvents",
@@ -288,6 +312,24 @@ async fn cancel(
     Ok(json(StatusCode::OK, &api.cancel(&p, &id).await?))
 }
 
+async fn pause(
+    State(api): S,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response, MissionsError> {
+    let p = api.principal(authorization(&headers)).await?;
+    Ok(json(StatusCode::OK, &api.set_paused(&p, &id, true).await?))
+}
+
+async fn resume(
+    State(api): S,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response, MissionsError> {
+    let p = api.principal(authorization(&headers)).await?;
+    Ok(json(StatusCode::OK, &api.set_paused(&p, &id, false).await?))
+}
+
 async fn graph(
     State(api): S,
     headers: HeaderMap,
@@ -462,6 +504,8 @@ fn handler(op: &str) -> MethodRouter<Arc<Api>> {
         "listMissions" => get(list),
         "getMission" => get(get_mission),
         "cancelMission" => post(cancel),
+        "pauseMission" => post(pause),
+        "resumeMission" => post(resume),
         "missionEvents" => get(events),
         "missionGraph" => get(graph),
         "listRobots" => get(robots),

@@ -68,6 +68,8 @@ pub struct RobotStatus {
     pub connections: u32,
     pub cancels: u32,
     pub frames_dropped: u32,
+    pub pauses: u32,
+    pub resumes: u32,
     /// Actions executed after the last cancel order arrived.
     pub executed_since_cancel: u64,
 }
@@ -281,6 +283,12 @@ pub async fn run_robot(
                 Some(Down::Instant(i)) => {
                     let kind = v1::InstantActionKind::try_from(i.kind).unwrap_or_default();
                     tracing::info!(?kind, mission = %i.mission_id, "instant action");
+                    if kind == v1::InstantActionKind::Pause {
+                        status.send_modify(|s| s.pauses += 1);
+                    }
+                    if kind == v1::InstantActionKind::Resume {
+                        status.send_modify(|s| s.resumes += 1);
+                    }
                     if kind == v1::InstantActionKind::Cancel {
                         cancelled = true;
                         status.send_modify(|s| {
