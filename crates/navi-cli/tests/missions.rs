@@ -472,9 +472,7 @@ async fn cancel_mid_segment_stops_the_robot_within_one_step() {
     h.wait_for(&key, &mid, 120, |m| m["state"] == "running")
         .await;
     // Past the first scan (20 turns), in a motion segment or the next scan.
-    while robot.now().executed < 30 {
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    robot.wait_executed(30, 120).await;
     let c = h
         .client
         .post(h.url(&format!("/v1/missions/{mid}/cancel")))
@@ -599,9 +597,7 @@ async fn pause_holds_the_robot_and_resume_goes_on() {
         .await
         .expect("resume");
     assert_eq!(c.status(), 409);
-    while robot.now().executed < 10 {
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    robot.wait_executed(10, 120).await;
     let p = h
         .client
         .post(h.url(&format!("/v1/missions/{mid}/pause")))

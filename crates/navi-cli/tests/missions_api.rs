@@ -817,9 +817,7 @@ async fn a_running_mission_is_queued_again_after_a_restart_and_finishes() {
         .await
         .expect("json");
     let mid = m["id"].as_str().expect("id").to_string();
-    while robot.now().executed < 10 {
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    robot.wait_executed(10, 120).await;
     let stopped = tokio::time::Instant::now();
     let (db, cluster) = h.stop().await;
     assert!(

@@ -328,6 +328,19 @@ impl Robot {
     pub fn now(&self) -> RobotStatus {
         self.status.borrow().clone()
     }
+    /// Waits until the robot executed `n` actions (at most `secs`).
+    pub async fn wait_executed(&self, n: u64, secs: u64) {
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(secs);
+        while self.now().executed < n {
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "the robot executed only {:?} within {secs} s",
+                self.now()
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
     pub async fn stop(mut self) {
         if let Some(s) = self.stop.take() {
             let _ = s.send(());
