@@ -4,8 +4,8 @@
 # calls the services make to each other (reasoning and the VLM emulator ask
 # perception for evidence; reasoning calls the emulator as its `emulator` backbone).
 # From outside the namespace only the API is reachable: pods labelled
-# navi.dev/expose=api. No such pod exists yet (the orchestrator's Missions API is a
-# contract without a server today), so nothing is exposed. Egress is left open
+# navi.dev/expose=api. No such pod exists yet (the missions API, `navi serve`, is
+# not deployed by these manifests), so nothing is exposed. Egress is left open
 # (Postgres, Redis, a trace collector and external VLM endpoints live elsewhere).
 apiVersion: networking.k8s.io/v1
 kind: NetworkPolicy
