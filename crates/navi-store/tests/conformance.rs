@@ -172,9 +172,15 @@ async fn concurrent_claimers_never_share_a_job(url: &str) {
         handles.push(open(url).await.expect("open again"));
     }
     let mut tasks = Vec::new();
+    // The claimers start together and pause after each claim, as a worker running
+    // the job would; without that, on a loaded machine, the first task scheduled can
+    // drain the queue before the others run, and the spread below means nothing.
+    let start = Arc::new(tokio::sync::Barrier::new(12));
     for i in 0..12 {
         let store = handles[i % handles.len()].clone();
+        let start = start.clone();
         tasks.push(tokio::spawn(async move {
+            start.wait().await;
             let mut mine = Vec::new();
             while let Some(c) = store
                 .claim(id, &format!("w{i}"), LONG)
@@ -184,6 +190,7 @@ async fn concurrent_claimers_never_share_a_job(url: &str) {
                 assert_eq!(c.lease.attempt, 1);
                 assert_eq!(c.job.status, JobStatus::Running);
                 mine.push(c.job.id);
+                tokio::time::sleep(Duration::from_millis(5)).await;
             }
             mine
         }));
