@@ -4,8 +4,18 @@
 //! a rate limit and answer noise. It counts every upstream request it serves, so
 //! tests can check that a cached re-run costs nothing.
 //!
+//! Reply styles ([`style`]) make it write its answers as real models do (fences,
+//! reasoning blocks, capitals, strings for numbers, cuts at the output budget,
+//! refusals, ...), chosen per model id (so per backbone) or per request (a model id
+//! ending in `+<style>`). It honours `max_tokens`: a reply longer than the budget is
+//! cut with `finish_reason: length`.
+//!
 //! It is a test double and a load generator, never a model: it must not pretend to
 //! see the images (it only counts them).
+
+pub mod style;
+
+pub use style::{ReplyStyle, StyleSpec};
 
 use crate::model::Signature;
 use crate::prompts::{MARKER, Prompt};
@@ -108,6 +118,10 @@ pub struct EmulatorConfig {
     pub max_body_bytes: usize,
     /// Faults applied to the first requests, in order, before the rates apply.
     pub script: Vec<Fault>,
+    /// How answers are written when neither the model id nor `model_styles` says.
+    pub reply_style: StyleSpec,
+    /// Reply style per requested model id (one backbone per style in a sweep).
+    pub model_styles: BTreeMap<String, StyleSpec>,
 }
 
 impl Default for EmulatorConfig {
@@ -129,6 +143,8 @@ impl Default for EmulatorConfig {
             seed: 7,
             max_body_bytes: 32 * 1024 * 1024,
             script: Vec::new(),
+            reply_style: StyleSpec::default(),
+            model_styles: BTreeMap::new(),
         }
     }
 }
@@ -347,6 +363,39 @@ struct ChatRequest {
     messages: Vec<Value>,
     #[serde(default)]
     stream: bool,
+    #[serde(default)]
+    max_tokens: Option<u32>,
+    #[serde(default)]
+    max_completion_tokens: Option<u32>,
+}
+
+impl Emulator {
+    /// The style for a request's model id: a `+<style>` suffix, then
+    /// `model_styles`, then the default.
+    fn style_for(&self, model: &str) -> Result<StyleSpec, String> {
+        if let Some((_, suffix)) = model.rsplit_once('+') {
+            return suffix.parse();
+        }
+        Ok(self
+            .cfg
+            .model_styles
+            .get(model)
+            .copied()
+            .unwrap_or(self.cfg.reply_style))
+    }
+}
+
+/// Cuts `text` to about `tokens` tokens (4 characters each).
+fn cut_to(text: &str, tokens: usize) -> String {
+    let mut cut = (tokens * 4).min(text.len());
+    while !text.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    text[..cut].to_string()
+}
+
+fn tokens_of(text: &str) -> usize {
+    text.len().div_ceil(4)
 }
 
 /// The text of a message's content (a string or a list of parts).
@@ -409,7 +458,22 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
             "streaming is not supported by the emulator",
         );
     }
+    let spec = match s.style_for(&req.model) {
+        Ok(spec) => spec,
+        Err(e) => return error(StatusCode::BAD_REQUEST, "invalid_request_error", &e),
+    };
     let role = |m: &Value, r: &str| m.get("role").and_then(Value::as_str) == Some(r);
+    // a conversation that already holds an answer is a repair turn
+    let repair_turn = req.messages.iter().any(|m| role(m, "assistant"));
+    let style = if repair_turn && !spec.persistent {
+        ReplyStyle::Clean
+    } else {
+        spec.style
+    };
+    let max_tokens = req
+        .max_completion_tokens
+        .or(req.max_tokens)
+        .unwrap_or(u32::MAX);
     let system = req
         .messages
         .iter()
@@ -452,23 +516,85 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
         );
     }
     let user_text = text_of(&first_user);
-    let content = match (fault, prompt) {
-        (Fault::Malformed, Some(_)) => "{\"answer\": [unterminated".to_string(),
+    let written = match (fault, prompt) {
+        (Fault::Malformed, Some(_)) => style::Written {
+            content: json!("{\"answer\": [unterminated"),
+            refusal: None,
+            reasoning: None,
+        },
         (_, Some(p)) => match input_of(&user_text) {
             Some(input) => {
                 let views = views_of(&first_user);
-                answer(&s, p, &input, &views).await.to_string()
+                let a = answer(&s, p, &input, &views).await;
+                let list_key = match p {
+                    Prompt::Decompose => Some("sub_goals"),
+                    Prompt::RankViews => Some("ranked"),
+                    _ => None,
+                };
+                style::write(style, &a, list_key, max_tokens)
             }
-            None => "{\"error\": \"no <input> block in the user message\"}".to_string(),
+            None => style::Written {
+                content: json!("{\"error\": \"no <input> block in the user message\"}"),
+                refusal: None,
+                reasoning: None,
+            },
         },
-        (_, None) => format!(
-            "navi-vlm-emulator answers Navi prompts only (no `{}` marker found).",
-            MARKER.trim()
-        ),
+        (_, None) => style::Written {
+            content: json!(format!(
+                "navi-vlm-emulator answers Navi prompts only (no `{}` marker found).",
+                MARKER.trim()
+            )),
+            refusal: None,
+            reasoning: None,
+        },
     };
-    let prompt_chars = system.len() + user_text.len();
-    let prompt_tokens = prompt_chars / 4 + 85 * images_in(&first_user) + 8;
-    let completion_tokens = content.len() / 4 + 1;
+    // the output budget: reasoning first, then the content
+    let budget = max_tokens as usize;
+    let mut finish = "stop";
+    let mut reasoning = written.reasoning;
+    let mut content = written.content;
+    let reasoning_tokens = reasoning.as_deref().map(tokens_of).unwrap_or(0);
+    if reasoning_tokens >= budget {
+        reasoning = reasoning.map(|r| cut_to(&r, budget));
+        content = Value::Null;
+        finish = "length";
+    } else if let Value::String(text) = &content {
+        let left = budget - reasoning_tokens;
+        if tokens_of(text) > left {
+            content = json!(cut_to(text, left));
+            finish = "length";
+        }
+    }
+    let content_tokens = match &content {
+        Value::String(t) => tokens_of(t),
+        Value::Null => 0,
+        other => tokens_of(&text_of(other)),
+    };
+    let completion_tokens = content_tokens + reasoning.as_deref().map(tokens_of).unwrap_or(0) + 1;
+    // every message is billed; a repair turn repeats the prefix (system and first
+    // user message) byte for byte, which is what a provider's prompt cache serves
+    let all_text: usize = req
+        .messages
+        .iter()
+        .map(|m| text_of(m.get("content").unwrap_or(&Value::Null)).len())
+        .sum();
+    let all_images: usize = req
+        .messages
+        .iter()
+        .map(|m| images_in(m.get("content").unwrap_or(&Value::Null)))
+        .sum();
+    let prompt_tokens = all_text / 4 + 85 * all_images + 8;
+    let prefix_tokens = (system.len() + user_text.len()) / 4 + 85 * images_in(&first_user);
+    let cached_tokens = if repair_turn { prefix_tokens } else { 0 };
+    let mut message = json!({"role": "assistant", "content": content});
+    if let Value::Object(m) = &mut message {
+        if let Some(r) = written.refusal {
+            m.insert("refusal".into(), json!(r));
+        }
+        if let Some(r) = reasoning {
+            m.insert("reasoning_content".into(), json!(r));
+        }
+    }
     let n = s.completions.load(Ordering::SeqCst);
     let body = json!({
         "id": format!("chatcmpl-navi-{n}"),
@@ -478,10 +604,10 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
             .map(|d| d.as_secs())
             .unwrap_or(0),
         "model": if req.model.is_empty() { s.cfg.model.clone() } else { req.model },
-        "choices": [{"index": 0, "message": {"role": "assistant", "content": content},
-                     "finish_reason": "stop"}],
+        "choices": [{"index": 0, "message": message, "finish_reason": finish}],
         "usage": {"prompt_tokens": prompt_tokens, "completion_tokens": completion_tokens,
-                  "total_tokens": prompt_tokens + completion_tokens},
+                  "total_tokens": prompt_tokens + completion_tokens,
+                  "prompt_tokens_details": {"cached_tokens": cached_tokens}},
     });
     let mut text = body.to_string();
     if fault == Fault::Truncated {

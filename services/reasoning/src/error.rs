@@ -22,11 +22,36 @@ pub enum ReasoningError {
         attempts: u32,
         last: String,
     },
-    #[error("backbone {backbone}: invalid {prompt} reply after repair: {reason}")]
+    /// The reply could not be read as the prompt's answer, also after the repair
+    /// round (or the repair was not possible).
+    #[error(
+        "backbone {backbone}: invalid {prompt} reply after repair: {reason}; the reply began {snippet:?}"
+    )]
     InvalidReply {
         backbone: String,
         prompt: String,
         reason: String,
+        snippet: String,
+    },
+    /// The reply stopped at the output budget (`finish_reason: length`), also on the
+    /// one retry with the larger budget.
+    #[error(
+        "backbone {backbone}: {prompt} reply cut at the output budget of {max_output_tokens} tokens (first try {first_max_output_tokens}); raise MAX_OUTPUT_TOKENS; the reply began {snippet:?}"
+    )]
+    Truncated {
+        backbone: String,
+        prompt: String,
+        first_max_output_tokens: u32,
+        max_output_tokens: u32,
+        snippet: String,
+    },
+    /// The model declined to answer (`message.refusal`, a content filter, or a
+    /// refusal sentence with no JSON); never repaired.
+    #[error("backbone {backbone}: the model refused the {prompt} call: {words:?}")]
+    Refused {
+        backbone: String,
+        prompt: String,
+        words: String,
     },
     #[error("backbone {backbone}: {queued} calls already waiting, limit reached")]
     Overloaded { backbone: String, queued: usize },
@@ -57,10 +82,14 @@ impl ReasoningError {
             E::InvalidRequest { .. } | E::Image(_) => ErrorCode::InvalidArgument,
             E::UnknownBackbone { .. } => ErrorCode::NotFound,
             E::Config(_) | E::Http(_) | E::Read { .. } => ErrorCode::Internal,
+            // retrying the same request can help
+            E::RetriesExhausted { .. } | E::Perception(_) => ErrorCode::Unavailable,
+            // deterministic: the same request gets the same answer (a 4xx from the
+            // provider, a reply that cannot be read, a cut or a refusal)
             E::Upstream { .. }
-            | E::RetriesExhausted { .. }
             | E::InvalidReply { .. }
-            | E::Perception(_) => ErrorCode::Unavailable,
+            | E::Truncated { .. }
+            | E::Refused { .. } => ErrorCode::FailedPrecondition,
             E::Overloaded { .. } | E::RateLimited { .. } => ErrorCode::ResourceExhausted,
         }
     }
@@ -75,6 +104,8 @@ impl ReasoningError {
             E::Upstream { .. } => "vlm_upstream_error",
             E::RetriesExhausted { .. } => "vlm_retries_exhausted",
             E::InvalidReply { .. } => "vlm_invalid_reply",
+            E::Truncated { .. } => "vlm_truncated",
+            E::Refused { .. } => "vlm_refused",
             E::Overloaded { .. } => "backbone_overloaded",
             E::RateLimited { .. } => "backbone_rate_limited",
             E::Http(_) => "http_client",
@@ -84,6 +115,24 @@ impl ReasoningError {
         }
     }
 }
+
+/// Every stable `ErrorDetail` code this crate can produce (bounded metric labels).
+pub const DETAIL_CODES: [&str; 14] = [
+    "invalid_request",
+    "unknown_backbone",
+    "config",
+    "vlm_upstream_error",
+    "vlm_retries_exhausted",
+    "vlm_invalid_reply",
+    "vlm_truncated",
+    "vlm_refused",
+    "backbone_overloaded",
+    "backbone_rate_limited",
+    "http_client",
+    "invalid_image",
+    "read_failed",
+    "perception_unavailable",
+];
 
 impl From<ReasoningError> for tonic::Status {
     fn from(e: ReasoningError) -> Self {

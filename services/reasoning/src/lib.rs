@@ -19,6 +19,7 @@ pub mod model;
 pub mod openai;
 pub mod perception;
 pub mod prompts;
+pub mod reply;
 pub mod report;
 pub mod rules;
 pub mod service;

@@ -1,5 +1,7 @@
 //! The reasoning service's Prometheus families, per backbone: VLM calls (by prompt and
-//! cache hit), tokens, cost, call latency and the time spent waiting on rate limits.
+//! cache hit), tokens, cost, call latency, the time spent waiting on rate limits, and
+//! what bad replies cost: extra rounds by cause (repair, larger budget) with their
+//! tokens counted apart, and failed calls by stable error code.
 //! Backbone labels come from the configured registry, prompt labels from the fixed
 //! prompt set, so the label sets are bounded.
 
@@ -31,7 +33,26 @@ pub struct BackboneLabel {
     pub backbone: String,
 }
 
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct RoundLabels {
+    pub backbone: String,
+    pub prompt: String,
+    /// `repair` (the reply was sent back with what to fix) or `larger_budget` (the
+    /// request again after `finish_reason: length`).
+    pub cause: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct FailureLabels {
+    pub backbone: String,
+    pub prompt: String,
+    pub code: &'static str,
+}
+
 pub struct ReasoningMetrics {
+    extra_rounds: Family<RoundLabels, Counter>,
+    extra_tokens: Family<TokenLabels, Counter>,
+    failures: Family<FailureLabels, Counter>,
     calls: Family<CallLabels, Counter>,
     tokens: Family<TokenLabels, Counter>,
     cost: Family<BackboneLabel, Counter<f64, AtomicU64>>,
@@ -43,6 +64,9 @@ fn metrics() -> &'static ReasoningMetrics {
     static M: OnceLock<ReasoningMetrics> = OnceLock::new();
     M.get_or_init(|| {
         let m = ReasoningMetrics {
+            extra_rounds: Family::default(),
+            extra_tokens: Family::default(),
+            failures: Family::default(),
             calls: Family::default(),
             tokens: Family::default(),
             cost: Family::default(),
@@ -56,7 +80,7 @@ fn metrics() -> &'static ReasoningMetrics {
         );
         register(
             "navi_vlm_tokens",
-            "tokens billed, by backbone and kind (input, output)",
+            "tokens billed (failed calls included), by backbone and kind (input, output, cached_input: input served from the provider's prompt cache)",
             m.tokens.clone(),
         );
         register(
@@ -74,8 +98,98 @@ fn metrics() -> &'static ReasoningMetrics {
             "time calls waited on the client-side limiter and on 429 / Retry-After, by backbone",
             m.rate_wait.clone(),
         );
+        register(
+            "navi_vlm_extra_rounds",
+            "requests beyond the first of a call caused by its reply, by backbone, prompt and cause (repair, larger_budget)",
+            m.extra_rounds.clone(),
+        );
+        register(
+            "navi_vlm_extra_round_tokens",
+            "tokens billed for those extra rounds (also in navi_vlm_tokens), by backbone and kind (input, output, cached_input)",
+            m.extra_tokens.clone(),
+        );
+        register(
+            "navi_vlm_failures",
+            "calls that failed, by backbone, prompt and stable error code",
+            m.failures.clone(),
+        );
         m
     })
+}
+
+/// Records an extra round of a call and its tokens.
+pub fn extra_round(backbone: &str, prompt: &str, cause: &'static str, usage: TokenUse) {
+    let m = metrics();
+    m.extra_rounds
+        .get_or_create(&RoundLabels {
+            backbone: backbone.to_string(),
+            prompt: prompt.to_string(),
+            cause,
+        })
+        .inc();
+    for (kind, n) in [
+        ("input", usage.input),
+        ("output", usage.output),
+        ("cached_input", usage.cached_input),
+    ] {
+        m.extra_tokens
+            .get_or_create(&TokenLabels {
+                backbone: backbone.to_string(),
+                kind,
+            })
+            .inc_by(u64::from(n));
+    }
+}
+
+/// Input tokens the provider reports as served from its prompt cache.
+pub fn cached_input_tokens(backbone: &str, n: u32) {
+    if n == 0 {
+        return;
+    }
+    metrics()
+        .tokens
+        .get_or_create(&TokenLabels {
+            backbone: backbone.to_string(),
+            kind: "cached_input",
+        })
+        .inc_by(u64::from(n));
+}
+
+/// Records a failed call by its stable code, with the tokens and cost it was billed.
+pub fn failed_call(c: &CallCost, code: &'static str) {
+    let m = metrics();
+    m.failures
+        .get_or_create(&FailureLabels {
+            backbone: c.backbone.clone(),
+            prompt: c.prompt_version.clone(),
+            code,
+        })
+        .inc();
+    billed(m, c);
+}
+
+fn billed(m: &ReasoningMetrics, c: &CallCost) {
+    for (kind, n) in [("input", c.input_tokens), ("output", c.output_tokens)] {
+        m.tokens
+            .get_or_create(&TokenLabels {
+                backbone: c.backbone.clone(),
+                kind,
+            })
+            .inc_by(u64::from(n));
+    }
+    m.cost
+        .get_or_create(&BackboneLabel {
+            backbone: c.backbone.clone(),
+        })
+        .inc_by(c.cost_usd.max(0.0));
+}
+
+/// Tokens of one request.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TokenUse {
+    pub input: u32,
+    pub output: u32,
+    pub cached_input: u32,
 }
 
 /// Records an answered call.
@@ -89,19 +203,7 @@ pub fn call(c: &CallCost) {
         })
         .inc();
     if !c.cache_hit {
-        for (kind, n) in [("input", c.input_tokens), ("output", c.output_tokens)] {
-            m.tokens
-                .get_or_create(&TokenLabels {
-                    backbone: c.backbone.clone(),
-                    kind,
-                })
-                .inc_by(u64::from(n));
-        }
-        m.cost
-            .get_or_create(&BackboneLabel {
-                backbone: c.backbone.clone(),
-            })
-            .inc_by(c.cost_usd.max(0.0));
+        billed(m, c);
     }
     m.latency
         .get_or_create(&BackboneLabel {

@@ -1,13 +1,18 @@
 //! The OpenAI chat-completions client of one backbone: message building (images as
 //! base64 data-URL parts), the response cache, admission and pacing, retries with
-//! exponential backoff and jitter honouring Retry-After, reply validation with one
-//! repair round, and the cost of every call.
+//! exponential backoff and jitter honouring Retry-After, reply reading
+//! ([`crate::reply`]) and validation, then by cause: a refusal is returned as is, a
+//! reply cut at the output budget is asked again once with twice the budget, and an
+//! unreadable one gets one repair turn appended to the unchanged request (so the
+//! provider's prompt cache covers the prefix); and the cost of every call.
 
 use crate::config::{BackboneConfig, ResponseFormat, RetryPolicy};
 use crate::error::ReasoningError;
 use crate::limiter::Limiter;
+use crate::metrics::TokenUse;
 use crate::model::{CallOptions, Reply};
-use crate::prompts::{Prompt, extract_json};
+use crate::prompts::Prompt;
+use crate::reply;
 use base64::Engine as _;
 use navi_cache::{Cache, content_key};
 use navi_domain::{CallCost, EncodedImage, ImageEncoding};
@@ -22,6 +27,11 @@ use tokio::time::Instant;
 pub const MAX_RESPONSE_BYTES: usize = 4 * 1024 * 1024;
 /// Longest upstream error text kept in an error message.
 const MAX_ERROR_SNIPPET: usize = 300;
+/// Largest output budget of the retry after a reply cut at the budget (which doubles
+/// the configured one).
+pub const MAX_RETRY_OUTPUT_TOKENS: u32 = 65_536;
+/// Longest bad reply echoed back in a repair turn.
+const MAX_ECHO_CHARS: usize = 8_000;
 
 /// An image to send, with the label placed before it.
 #[derive(Debug, Clone)]
@@ -56,8 +66,10 @@ enum AttemptError {
 
 struct Completion {
     content: String,
-    input_tokens: u32,
-    output_tokens: u32,
+    usage: TokenUse,
+    finish_reason: Option<String>,
+    refusal: Option<String>,
+    reasoning_chars: usize,
 }
 
 /// One OpenAI-compatible backbone.
@@ -127,18 +139,37 @@ impl OpenAiBackbone {
         validate: impl Fn(&Value) -> Result<T, String>,
     ) -> Result<Reply<T>, ReasoningError> {
         let started = Instant::now();
-        let user_text = format!(
-            "<input>\n{}\n</input>",
-            serde_json::to_string_pretty(&req.input).unwrap_or_default()
-        );
-        let images = encode_images(req.images).await?;
-        let key = self.cache_key(req.prompt, &user_text, &images);
         let mut call = CallCost {
             backbone: self.cfg.name.clone(),
             model: self.cfg.model.clone(),
             prompt_version: req.prompt.version().to_string(),
             ..CallCost::default()
         };
+        let result = self.call_inner(req, opts, validate, &mut call).await;
+        if let Err(e) = &result {
+            // a failed call is billed too: its tokens and cost are counted with its code
+            call.latency_ms = elapsed_ms(started);
+            call.cost_usd = self.cost(call.input_tokens, call.output_tokens);
+            crate::metrics::failed_call(&call, e.detail_code());
+        }
+        result
+    }
+
+    async fn call_inner<T>(
+        &self,
+        req: VlmRequest,
+        opts: CallOptions,
+        validate: impl Fn(&Value) -> Result<T, String>,
+        call: &mut CallCost,
+    ) -> Result<Reply<T>, ReasoningError> {
+        let started = Instant::now();
+        let prompt = req.prompt;
+        let user_text = format!(
+            "<input>\n{}\n</input>",
+            serde_json::to_string_pretty(&req.input).unwrap_or_default()
+        );
+        let images = encode_images(req.images).await?;
+        let key = self.cache_key(prompt, &user_text, &images);
         let use_cache = opts.use_cache && self.cache.is_enabled();
         let cached = match use_cache {
             true => self.cache.get(&key).await,
@@ -151,21 +182,40 @@ impl OpenAiBackbone {
         {
             call.cache_hit = true;
             call.latency_ms = elapsed_ms(started);
-            return Ok(Reply { value, call });
+            return Ok(Reply {
+                value,
+                call: std::mem::take(call),
+            });
         }
 
+        // The first two messages are never changed: a repair appends to them, so the
+        // request's prefix (system text, input, images) is byte-identical and the
+        // provider's prompt cache applies to it.
         let mut messages = vec![
-            json!({"role": "system", "content": req.prompt.system()}),
+            json!({"role": "system", "content": prompt.system()}),
             json!({"role": "user", "content": user_content(&user_text, &images)}),
         ];
-        let text_only = [json!(req.prompt.system()), json!(user_text)];
-        let estimate = estimate_tokens(&text_only, images.len(), self.cfg.max_output_tokens);
-        for round in 0..2 {
+        let text_only = [json!(prompt.system()), json!(user_text)];
+        let first_budget = self.cfg.max_output_tokens;
+        let mut budget = first_budget;
+        let (mut repaired, mut widened) = (false, false);
+        let mut cause: Option<&'static str> = None;
+        loop {
+            let estimate = estimate_tokens(&text_only, images.len(), budget);
             let done = self
-                .complete_with_retries(req.prompt, &messages, estimate, &mut call)
+                .complete_with_retries(prompt, &messages, budget, estimate, call)
                 .await?;
-            let checked = extract_json(&done.content).and_then(|v| validate(&v).map(|t| (v, t)));
-            match checked {
+            crate::metrics::cached_input_tokens(&self.cfg.name, done.usage.cached_input);
+            if let Some(c) = cause {
+                crate::metrics::extra_round(&self.cfg.name, prompt.version(), c, done.usage);
+            }
+            if let Some(words) = done.refusal.as_deref().map(str::trim) {
+                return Err(self.refused(prompt, reply::snippet(words)));
+            }
+            let checked = prompt
+                .decode(&done.content)
+                .and_then(|v| validate(&v).map(|t| (v, t)));
+            let reason = match checked {
                 Ok((answer, value)) => {
                     call.latency_ms = elapsed_ms(started);
                     call.cost_usd = self.cost(call.input_tokens, call.output_tokens);
@@ -179,30 +229,72 @@ impl OpenAiBackbone {
                             self.cache.set(&key, &bytes).await;
                         }
                     }
-                    return Ok(Reply { value, call });
-                }
-                Err(reason) if round == 0 => {
-                    tracing::warn!(backbone = %self.cfg.name, prompt = req.prompt.version(), %reason, "invalid vlm reply; asking for a repair");
-                    let bad: String = done.content.chars().take(8_000).collect();
-                    messages.push(json!({"role": "assistant", "content": bad}));
-                    messages.push(json!({"role": "user", "content": format!(
-                        "Your answer was invalid: {reason}. Answer again with only the JSON object the system message describes."
-                    )}));
-                }
-                Err(reason) => {
-                    return Err(ReasoningError::InvalidReply {
-                        backbone: self.cfg.name.clone(),
-                        prompt: req.prompt.version().to_string(),
-                        reason,
+                    return Ok(Reply {
+                        value,
+                        call: std::mem::take(call),
                     });
                 }
+                Err(_) if done.content.trim().is_empty() && done.reasoning_chars > 0 => {
+                    format!(
+                        "the reply has no content, only {} characters of reasoning",
+                        done.reasoning_chars
+                    )
+                }
+                Err(reason) => reason,
+            };
+            match done.finish_reason.as_deref() {
+                Some("length") => {
+                    let larger = budget.saturating_mul(2).min(MAX_RETRY_OUTPUT_TOKENS);
+                    if widened || larger <= budget {
+                        return Err(ReasoningError::Truncated {
+                            backbone: self.cfg.name.clone(),
+                            prompt: prompt.version().to_string(),
+                            first_max_output_tokens: first_budget,
+                            max_output_tokens: budget,
+                            snippet: reply::snippet(&done.content),
+                        });
+                    }
+                    tracing::warn!(backbone = %self.cfg.name, prompt = prompt.version(), max_output_tokens = budget, larger, "vlm reply cut at the output budget; asking again with a larger one");
+                    widened = true;
+                    budget = larger;
+                    cause = Some("larger_budget");
+                    continue;
+                }
+                Some("content_filter") => {
+                    let words = format!(
+                        "stopped by the provider's content filter: {}",
+                        reply::snippet(&done.content)
+                    );
+                    return Err(self.refused(prompt, words));
+                }
+                _ => {}
             }
+            if let Some(words) = reply::refusal_words(&done.content) {
+                return Err(self.refused(prompt, words));
+            }
+            if repaired {
+                return Err(ReasoningError::InvalidReply {
+                    backbone: self.cfg.name.clone(),
+                    prompt: prompt.version().to_string(),
+                    reason,
+                    snippet: reply::snippet(&done.content),
+                });
+            }
+            tracing::warn!(backbone = %self.cfg.name, prompt = prompt.version(), %reason, "invalid vlm reply; asking for a repair");
+            repaired = true;
+            cause = Some("repair");
+            let bad: String = done.content.chars().take(MAX_ECHO_CHARS).collect();
+            messages.push(json!({"role": "assistant", "content": bad}));
+            messages.push(json!({"role": "user", "content": repair_text(&reason)}));
         }
-        Err(ReasoningError::InvalidReply {
+    }
+
+    fn refused(&self, prompt: Prompt, words: String) -> ReasoningError {
+        ReasoningError::Refused {
             backbone: self.cfg.name.clone(),
-            prompt: req.prompt.version().to_string(),
-            reason: "no valid answer".into(),
-        })
+            prompt: prompt.version().to_string(),
+            words,
+        }
     }
 
     fn cost(&self, input_tokens: u32, output_tokens: u32) -> f64 {
@@ -239,12 +331,12 @@ impl OpenAiBackbone {
         )
     }
 
-    fn body(&self, prompt: Prompt, messages: &[Value]) -> Value {
+    fn body(&self, prompt: Prompt, messages: &[Value], max_tokens: u32) -> Value {
         let mut body = json!({
             "model": self.cfg.model,
             "messages": messages,
             "temperature": self.cfg.temperature,
-            "max_tokens": self.cfg.max_output_tokens,
+            "max_tokens": max_tokens,
             "stream": false,
         });
         let format = match self.cfg.response_format {
@@ -263,10 +355,11 @@ impl OpenAiBackbone {
         &self,
         prompt: Prompt,
         messages: &[Value],
+        max_tokens: u32,
         estimate: u32,
         call: &mut CallCost,
     ) -> Result<Completion, ReasoningError> {
-        let body = self.body(prompt, messages);
+        let body = self.body(prompt, messages, max_tokens);
         let policy = self.cfg.retry;
         let budget = self.cfg.timeout.saturating_mul(policy.max_attempts);
         let mut last = String::new();
@@ -280,8 +373,8 @@ impl OpenAiBackbone {
             drop(admission);
             match outcome {
                 Ok(done) => {
-                    call.input_tokens = call.input_tokens.saturating_add(done.input_tokens);
-                    call.output_tokens = call.output_tokens.saturating_add(done.output_tokens);
+                    call.input_tokens = call.input_tokens.saturating_add(done.usage.input);
+                    call.output_tokens = call.output_tokens.saturating_add(done.usage.output);
                     return Ok(done);
                 }
                 Err(AttemptError::Fatal(e)) => return Err(e),
@@ -391,11 +484,18 @@ impl OpenAiBackbone {
                 });
             }
         };
-        let content = parsed
-            .choices
-            .into_iter()
-            .next()
-            .and_then(|c| c.message.content)
+        let Some(choice) = parsed.choices.into_iter().next() else {
+            return Err(AttemptError::Retry {
+                reason: "response without choices".into(),
+                retry_after: None,
+            });
+        };
+        let ChoiceMessage {
+            content,
+            refusal,
+            reasoning_content,
+        } = choice.message;
+        let content = content
             .map(|c| match c {
                 Value::String(s) => s,
                 Value::Array(parts) => parts
@@ -409,8 +509,17 @@ impl OpenAiBackbone {
         let usage = parsed.usage.unwrap_or_default();
         Ok(Completion {
             content,
-            input_tokens: usage.prompt_tokens,
-            output_tokens: usage.completion_tokens,
+            usage: TokenUse {
+                input: usage.prompt_tokens,
+                output: usage.completion_tokens,
+                cached_input: usage
+                    .prompt_tokens_details
+                    .map(|d| d.cached_tokens)
+                    .unwrap_or(0),
+            },
+            finish_reason: choice.finish_reason,
+            refusal: refusal.filter(|r| !r.trim().is_empty()),
+            reasoning_chars: reasoning_content.map(|r| r.chars().count()).unwrap_or(0),
         })
     }
 }
@@ -425,11 +534,20 @@ struct ChatResponse {
 #[derive(Deserialize)]
 struct Choice {
     message: ChoiceMessage,
+    #[serde(default)]
+    finish_reason: Option<String>,
 }
 
 #[derive(Deserialize)]
 struct ChoiceMessage {
     content: Option<Value>,
+    /// OpenAI's structured-output refusal.
+    #[serde(default)]
+    refusal: Option<String>,
+    /// The reasoning text of DashScope / vLLM reasoning parsers (`reasoning` on
+    /// some servers).
+    #[serde(default, alias = "reasoning")]
+    reasoning_content: Option<String>,
 }
 
 #[derive(Deserialize, Default)]
@@ -438,6 +556,14 @@ struct Usage {
     prompt_tokens: u32,
     #[serde(default)]
     completion_tokens: u32,
+    #[serde(default)]
+    prompt_tokens_details: Option<PromptTokensDetails>,
+}
+
+#[derive(Deserialize, Default)]
+struct PromptTokensDetails {
+    #[serde(default)]
+    cached_tokens: u32,
 }
 
 fn transport_reason(e: &reqwest::Error) -> String {
@@ -482,6 +608,15 @@ struct EncodedPart {
     label: String,
     data_url: String,
     sha256_hex: String,
+}
+
+/// The repair turn: what was wrong, and what to send instead.
+fn repair_text(reason: &str) -> String {
+    format!(
+        "Your previous reply could not be used: {reason}. Reply again with only the \
+         corrected JSON object that the system message describes: exactly one object, \
+         no prose, no code fence, no reasoning."
+    )
 }
 
 fn user_content(text: &str, images: &[EncodedPart]) -> Value {

@@ -71,6 +71,11 @@ impl Prompt {
         Prompt::ALL.into_iter().find(|p| p.version() == version)
     }
 
+    /// A reply's answer, decoded and conformed to the schema (see [`crate::reply`]).
+    pub fn decode(self, content: &str) -> Result<Value, String> {
+        crate::reply::decode(content, &self.schema())
+    }
+
     /// The JSON schema of the answer, for `response_format: json_schema`.
     pub fn schema(self) -> Value {
         let s = |props: Value, required: &[&str]| {
@@ -155,29 +160,6 @@ const DIRECTIONS: [&str; 9] = [
 /// Longest string field accepted in a reply.
 const MAX_REPLY_STRING: usize = 2_000;
 const MAX_REPLY_LIST: usize = 64;
-
-/// The JSON object inside a model's message: tolerates a Markdown code fence and
-/// text around the object, as real models produce.
-pub fn extract_json(content: &str) -> Result<Value, String> {
-    let t = content.trim();
-    let t = t
-        .strip_prefix("```json")
-        .or_else(|| t.strip_prefix("```"))
-        .map(|r| r.trim_end().trim_end_matches("```"))
-        .unwrap_or(t);
-    match serde_json::from_str::<Value>(t.trim()) {
-        Ok(v) => Ok(v),
-        Err(first) => {
-            let (Some(a), Some(b)) = (t.find('{'), t.rfind('}')) else {
-                return Err(format!("not JSON: {first}"));
-            };
-            if b <= a {
-                return Err(format!("not JSON: {first}"));
-            }
-            serde_json::from_str::<Value>(&t[a..=b]).map_err(|e| format!("not JSON: {e}"))
-        }
-    }
-}
 
 fn typed<T: for<'de> Deserialize<'de>>(v: &Value) -> Result<T, String> {
     T::deserialize(v).map_err(|e| format!("does not match the schema: {e}"))
@@ -386,14 +368,19 @@ mod tests {
 
     #[test]
     fn replies_are_extracted_and_validated() {
-        let v = extract_json("```json\n{\"verdict\": \"commit\", \"rationale\": \"x\"}\n```")
+        let v = Prompt::VerifyProgress
+            .decode("```json\n{\"verdict\": \"commit\", \"rationale\": \"x\"}\n```")
             .expect("fenced");
         assert_eq!(
             validate_verify(&v, false).map(|r| r.verdict),
             Ok(Verdict::Commit)
         );
         assert!(validate_verify(&v, true).is_err());
-        assert!(extract_json("{\"verdict\": \"comm").is_err());
+        assert!(
+            Prompt::VerifyProgress
+                .decode("{\"verdict\": \"comm")
+                .is_err()
+        );
         let rank = json!({"ranked": [{"view_index": 7, "score": 0.5, "reason": ""}]});
         assert!(validate_rank(&rank, &[0, 1, 2]).is_err());
         let bad = json!({"sub_goals": [{"text": "go", "completion": "fly",

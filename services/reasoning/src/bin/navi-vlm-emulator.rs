@@ -2,7 +2,7 @@
 //! the Navi prompts with navi-rules, with latency, faults, rate limits and noise.
 
 use clap::{CommandFactory, Parser};
-use navi_reasoning::emulator::{Emulator, EmulatorConfig, Fault, Latencies, serve};
+use navi_reasoning::emulator::{Emulator, EmulatorConfig, Fault, Latencies, StyleSpec, serve};
 use std::net::SocketAddr;
 use std::time::Duration;
 
@@ -62,6 +62,17 @@ struct Args {
     /// Faults for the first requests, comma-separated (ok,429,500,timeout,truncated,malformed).
     #[arg(long, env = "NAVI_EMULATOR_SCRIPT", value_delimiter = ',')]
     script: Vec<Fault>,
+    /// How answers are written (clean, fenced, prose, think, extra_keys, case, strings,
+    /// trailing_commas, python, listed, bare_list, parts, two_objects, positional,
+    /// verbose_think, reasoning_content, truncated, refusal, refusal_field, empty;
+    /// `!` after a name keeps the style on repair turns). A request whose model id
+    /// ends in `+<style>` gets that style.
+    #[arg(long, env = "NAVI_EMULATOR_REPLY_STYLE", default_value = "clean")]
+    reply_style: StyleSpec,
+    /// Reply style per model id, comma-separated `model=style` (one backbone per
+    /// style in a sweep).
+    #[arg(long, env = "NAVI_EMULATOR_MODEL_STYLES", value_delimiter = ',', value_parser = model_style)]
+    model_styles: Vec<(String, StyleSpec)>,
     /// Perception service (gRPC URL) whose detections and scene labels navi-rules
     /// uses on the images of each request; without it answers are direction-only.
     #[arg(long, env = "NAVI_EMULATOR_PERCEPTION_URL")]
@@ -73,6 +84,13 @@ struct Args {
     /// without serving (deployment checks).
     #[arg(long)]
     check_config: bool,
+}
+
+fn model_style(s: &str) -> Result<(String, StyleSpec), String> {
+    let (model, style) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?} is not model=style"))?;
+    Ok((model.trim().to_string(), style.parse()?))
 }
 
 /// Settings come from clap (`env = "NAVI_EMULATOR_*"`); any other `NAVI_EMULATOR_*`
@@ -145,6 +163,8 @@ async fn main() -> anyhow::Result<()> {
         seed: a.seed,
         max_body_bytes: a.max_body_bytes,
         script: a.script,
+        reply_style: a.reply_style,
+        model_styles: a.model_styles.into_iter().collect(),
     };
     let listener = tokio::net::TcpListener::bind(a.listen).await?;
     tracing::info!(addr = %listener.local_addr()?, "vlm emulator listening");
