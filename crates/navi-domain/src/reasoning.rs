@@ -74,5 +74,18 @@ pub struct CallCost {
     pub output_tokens: u32,
     pub cost_usd: f64,
     pub cache_hit: bool,
+    /// HTTP requests made, retries and extra rounds included.
     pub attempts: u32,
+    /// Requests beyond the first caused by the reply (a repair turn, or the retry
+    /// with a larger output budget after a cut).
+    #[serde(default)]
+    pub extra_rounds: u32,
+    /// Tokens of those extra rounds, included in `input_tokens` / `output_tokens`.
+    #[serde(default)]
+    pub extra_input_tokens: u32,
+    #[serde(default)]
+    pub extra_output_tokens: u32,
+    /// Input tokens served from the provider's prompt cache.
+    #[serde(default)]
+    pub cached_input_tokens: u32,
 }

@@ -352,6 +352,10 @@ impl From<v1::CallInfo> for d::CallCost {
             cost_usd: c.cost_usd,
             cache_hit: c.cache_hit,
             attempts: c.attempts,
+            extra_rounds: c.extra_rounds,
+            extra_input_tokens: c.extra_input_tokens,
+            extra_output_tokens: c.extra_output_tokens,
+            cached_input_tokens: c.cached_input_tokens,
         }
     }
 }
@@ -368,6 +372,10 @@ impl From<d::CallCost> for v1::CallInfo {
             cost_usd: c.cost_usd,
             cache_hit: c.cache_hit,
             attempts: c.attempts,
+            extra_rounds: c.extra_rounds,
+            extra_input_tokens: c.extra_input_tokens,
+            extra_output_tokens: c.extra_output_tokens,
+            cached_input_tokens: c.cached_input_tokens,
         }
     }
 }

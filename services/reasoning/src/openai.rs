@@ -206,8 +206,15 @@ impl OpenAiBackbone {
                 .complete_with_retries(prompt, &messages, budget, estimate, call)
                 .await?;
             crate::metrics::cached_input_tokens(&self.cfg.name, done.usage.cached_input);
+            call.cached_input_tokens = call
+                .cached_input_tokens
+                .saturating_add(done.usage.cached_input);
             if let Some(c) = cause {
                 crate::metrics::extra_round(&self.cfg.name, prompt.version(), c, done.usage);
+                call.extra_rounds += 1;
+                call.extra_input_tokens = call.extra_input_tokens.saturating_add(done.usage.input);
+                call.extra_output_tokens =
+                    call.extra_output_tokens.saturating_add(done.usage.output);
             }
             if let Some(words) = done.refusal.as_deref().map(str::trim) {
                 return Err(self.refused(prompt, reply::snippet(words)));

@@ -150,6 +150,19 @@ async fn check(spec: &str, want: Want) {
                 let (answer, info) = g.unwrap_or_else(|e| panic!("{spec} {p}: {e:?}"));
                 assert_eq!(answer, clean_answer, "{spec} {p}: decoded exactly");
                 assert_eq!((info.attempts, requests), (*n as u32, *n), "{spec} {p}");
+                assert_eq!(u64::from(info.extra_rounds), n - 1, "{spec} {p}");
+                assert_eq!(
+                    info.extra_input_tokens > 0 && info.extra_output_tokens > 0,
+                    *n > 1,
+                    "{spec} {p}: {info:?}"
+                );
+                assert!(info.extra_input_tokens < info.input_tokens, "{spec} {p}");
+                // the emulator serves a repair turn's unchanged prefix from its "cache"
+                assert_eq!(
+                    info.cached_input_tokens > 0,
+                    *cause == Some("repair"),
+                    "{spec} {p}: {info:?}"
+                );
                 if let Some(cause) = cause {
                     let rounds = metric(
                         "navi_vlm_extra_rounds_total",
