@@ -156,9 +156,18 @@ pub struct EmulatorStats {
     pub chat_completions: u64,
     pub by_prompt: BTreeMap<String, u64>,
     pub faults: BTreeMap<String, u64>,
+    /// Navi answers written, by reply style (`clean` on repair turns included).
+    pub by_style: BTreeMap<String, u64>,
     /// Total simulated model latency slept, in ms: the VLM-latency floor of the
     /// calls answered (what an episode could not go below with free compute).
     pub latency_slept_ms: u64,
+}
+
+#[derive(Default)]
+struct Counts {
+    by_prompt: BTreeMap<String, u64>,
+    faults: BTreeMap<String, u64>,
+    by_style: BTreeMap<String, u64>,
 }
 
 struct Window {
@@ -172,7 +181,7 @@ pub struct Emulator {
     requests: AtomicU64,
     completions: AtomicU64,
     slept_ms: AtomicU64,
-    counts: Mutex<(BTreeMap<String, u64>, BTreeMap<String, u64>)>,
+    counts: Mutex<Counts>,
     rng: Mutex<StdRng>,
     script: Mutex<VecDeque<Fault>>,
     window: Mutex<Window>,
@@ -204,7 +213,7 @@ impl Emulator {
             requests: AtomicU64::new(0),
             completions: AtomicU64::new(0),
             slept_ms: AtomicU64::new(0),
-            counts: Mutex::new((BTreeMap::new(), BTreeMap::new())),
+            counts: Mutex::new(Counts::default()),
             cfg,
         })
     }
@@ -219,8 +228,9 @@ impl Emulator {
         EmulatorStats {
             requests: self.requests.load(Ordering::SeqCst),
             chat_completions: self.completions.load(Ordering::SeqCst),
-            by_prompt: c.0.clone(),
-            faults: c.1.clone(),
+            by_prompt: c.by_prompt.clone(),
+            faults: c.faults.clone(),
+            by_style: c.by_style.clone(),
             latency_slept_ms: self.slept_ms.load(Ordering::SeqCst),
         }
     }
@@ -286,9 +296,11 @@ impl Emulator {
 
     fn count(&self, prompt: &str, fault: Fault) {
         let mut c = lock(&self.counts);
-        *c.0.entry(prompt.to_string()).or_default() += 1;
+        *c.by_prompt.entry(prompt.to_string()).or_default() += 1;
         if fault != Fault::None {
-            *c.1.entry(format!("{fault:?}").to_lowercase()).or_default() += 1;
+            *c.faults
+                .entry(format!("{fault:?}").to_lowercase())
+                .or_default() += 1;
         }
     }
 }
@@ -531,6 +543,10 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
                     Prompt::RankViews => Some("ranked"),
                     _ => None,
                 };
+                *lock(&s.counts)
+                    .by_style
+                    .entry(style.name().to_string())
+                    .or_default() += 1;
                 style::write(style, &a, list_key, max_tokens)
             }
             None => style::Written {

@@ -382,6 +382,11 @@ async fn styles_per_backbone_and_their_cost() {
         );
         rows.push((s, requests, input, output, failures));
     }
+    // each backbone got its style from the emulator's table (repair turns: clean)
+    let by_style = emu.state.stats().by_style;
+    assert_eq!(by_style.get("fenced"), Some(&5), "{by_style:?}");
+    assert_eq!(by_style.get("truncated"), Some(&10), "{by_style:?}");
+    assert_eq!(by_style.get("clean"), Some(&(5 + 3 * 5)), "{by_style:?}");
     let row = |name: &str| rows.iter().find(|r| r.0 == name).expect("row");
     let clean = row("clean");
     assert_eq!((clean.1, clean.4.len()), (5, 0));
