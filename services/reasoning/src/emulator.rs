@@ -122,6 +122,9 @@ pub struct EmulatorConfig {
     pub reply_style: StyleSpec,
     /// Reply style per requested model id (one backbone per style in a sweep).
     pub model_styles: BTreeMap<String, StyleSpec>,
+    /// Constrain the style by the request's `response_format` as providers do
+    /// ([`ReplyStyle::under_format`]); off, the style is written whatever is asked.
+    pub honour_response_format: bool,
 }
 
 impl Default for EmulatorConfig {
@@ -145,6 +148,7 @@ impl Default for EmulatorConfig {
             script: Vec::new(),
             reply_style: StyleSpec::default(),
             model_styles: BTreeMap::new(),
+            honour_response_format: false,
         }
     }
 }
@@ -379,6 +383,8 @@ struct ChatRequest {
     max_tokens: Option<u32>,
     #[serde(default)]
     max_completion_tokens: Option<u32>,
+    #[serde(default)]
+    response_format: Option<Value>,
 }
 
 impl Emulator {
@@ -481,6 +487,15 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
         ReplyStyle::Clean
     } else {
         spec.style
+    };
+    let style = match s.cfg.honour_response_format {
+        true => style.under_format(
+            req.response_format
+                .as_ref()
+                .and_then(|f| f.get("type"))
+                .and_then(Value::as_str),
+        ),
+        false => style,
     };
     let max_tokens = req
         .max_completion_tokens

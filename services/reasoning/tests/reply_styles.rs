@@ -414,3 +414,66 @@ async fn styles_per_backbone_and_their_cost() {
     assert_eq!(row("refusal").4, vec!["vlm_refused"; 5]);
     assert_eq!(row("refusal").1, 5, "a refusal is never repaired");
 }
+
+/// Reply-format profiles against an emulator that constrains its styles by
+/// `response_format` as providers do: what the profile saves.
+#[tokio::test]
+async fn response_format_profiles_constrain_what_comes_back() {
+    use navi_reasoning::config::ResponseFormat;
+    let emu = spawn_emulator(EmulatorConfig {
+        honour_response_format: true,
+        ..fast_emulator(vec![])
+    })
+    .await;
+    // (style, profile, the error code of each of the five calls, or none)
+    let cases: &[(&str, ResponseFormat, Option<&str>, u64)] = &[
+        (
+            "two_objects!",
+            ResponseFormat::None,
+            Some("vlm_invalid_reply"),
+            10,
+        ),
+        ("two_objects!", ResponseFormat::JsonObject, None, 5),
+        ("two_objects!", ResponseFormat::JsonSchema, None, 5),
+        (
+            "positional!",
+            ResponseFormat::JsonObject,
+            Some("vlm_invalid_reply"),
+            10,
+        ),
+        ("positional!", ResponseFormat::JsonSchema, None, 5),
+        ("case!", ResponseFormat::JsonObject, None, 5),
+        (
+            "refusal!",
+            ResponseFormat::JsonSchema,
+            Some("vlm_refused"),
+            5,
+        ),
+        ("verbose_think!", ResponseFormat::JsonSchema, None, 10),
+    ];
+    let backbones: Vec<_> = cases
+        .iter()
+        .enumerate()
+        .map(
+            |(i, (style, format, _, _))| navi_reasoning::BackboneConfig {
+                model: format!("emulated-vlm+{style}"),
+                response_format: *format,
+                ..emu_backbone(&format!("profile-{i}"), &emu.base_url)
+            },
+        )
+        .collect();
+    let mut svc = spawn_reasoning(config(backbones, None, "")).await;
+    for (i, (style, format, code, requests)) in cases.iter().enumerate() {
+        let got = five_calls(&mut svc.client, &emu.state, &format!("profile-{i}")).await;
+        let n: u64 = got.iter().map(|(_, n)| n).sum();
+        assert_eq!(n, *requests, "{style} under {format:?}");
+        for (o, _) in &got {
+            let got_code = o
+                .as_ref()
+                .err()
+                .and_then(navi_service::error::detail_of)
+                .map(|d| d.code);
+            assert_eq!(got_code.as_deref(), *code, "{style} under {format:?}");
+        }
+    }
+}

@@ -73,6 +73,10 @@ struct Args {
     /// style in a sweep).
     #[arg(long, env = "NAVI_EMULATOR_MODEL_STYLES", value_delimiter = ',', value_parser = model_style)]
     model_styles: Vec<(String, StyleSpec)>,
+    /// Constrain reply styles by each request's `response_format` as providers do
+    /// (strict `json_schema`: only the schema; `json_object`: one valid object).
+    #[arg(long, env = "NAVI_EMULATOR_HONOUR_RESPONSE_FORMAT")]
+    honour_response_format: bool,
     /// Perception service (gRPC URL) whose detections and scene labels navi-rules
     /// uses on the images of each request; without it answers are direction-only.
     #[arg(long, env = "NAVI_EMULATOR_PERCEPTION_URL")]
@@ -165,6 +169,7 @@ async fn main() -> anyhow::Result<()> {
         script: a.script,
         reply_style: a.reply_style,
         model_styles: a.model_styles.into_iter().collect(),
+        honour_response_format: a.honour_response_format,
     };
     let listener = tokio::net::TcpListener::bind(a.listen).await?;
     tracing::info!(addr = %listener.local_addr()?, "vlm emulator listening");

@@ -104,6 +104,37 @@ impl ReplyStyle {
     }
 }
 
+impl ReplyStyle {
+    /// What the style becomes under a request's `response_format` when the emulator
+    /// honours it as a provider does: strict `json_schema` decoding can only write
+    /// the schema (reasoning and refusals go to their own fields; a budget still
+    /// cuts); `json_object` guarantees one syntactically valid object but not its
+    /// contents (case, strings, extra keys, positional lists survive).
+    pub fn under_format(self, format: Option<&str>) -> ReplyStyle {
+        use ReplyStyle as S;
+        match (format, self) {
+            (Some("json_schema"), S::VerboseThink | S::ReasoningContent) => S::ReasoningContent,
+            (Some("json_schema"), S::Refusal | S::RefusalField) => S::RefusalField,
+            (Some("json_schema"), S::Truncated) => S::Truncated,
+            (Some("json_schema"), _) => S::Clean,
+            (
+                Some("json_object"),
+                S::Fenced
+                | S::Prose
+                | S::Think
+                | S::TrailingCommas
+                | S::Python
+                | S::Listed
+                | S::BareList
+                | S::TwoObjects
+                | S::Empty,
+            ) => S::Clean,
+            (Some("json_object"), S::VerboseThink) => S::ReasoningContent,
+            (_, style) => style,
+        }
+    }
+}
+
 /// A style and whether it also holds on repair turns (`name!`); by default a model
 /// told what was wrong answers cleanly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
