@@ -186,6 +186,8 @@ pub struct Emulator {
     completions: AtomicU64,
     slept_ms: AtomicU64,
     counts: Mutex<Counts>,
+    /// Requests per model id of the `rate_limited` style (at most 1,024 ids).
+    per_model: Mutex<BTreeMap<String, u64>>,
     rng: Mutex<StdRng>,
     script: Mutex<VecDeque<Fault>>,
     window: Mutex<Window>,
@@ -218,6 +220,7 @@ impl Emulator {
             completions: AtomicU64::new(0),
             slept_ms: AtomicU64::new(0),
             counts: Mutex::new(Counts::default()),
+            per_model: Mutex::new(BTreeMap::new()),
             cfg,
         })
     }
@@ -259,6 +262,18 @@ impl Emulator {
             }
         }
         Fault::None
+    }
+
+    /// Whether this request of `model` is one of the every-other ones refused by
+    /// the `rate_limited` style.
+    fn limited(&self, model: &str) -> bool {
+        let mut seen = lock(&self.per_model);
+        if seen.len() >= 1024 && !seen.contains_key(model) {
+            seen.clear();
+        }
+        let n = seen.entry(model.to_string()).or_default();
+        *n += 1;
+        *n % 2 == 1
     }
 
     fn over_rate(&self) -> bool {
@@ -516,7 +531,8 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
         .cloned()
         .unwrap_or(Value::Null);
     let prompt = Prompt::detect(&system);
-    let fault = if s.over_rate() {
+    let fault = if s.over_rate() || (spec.style == ReplyStyle::RateLimited && s.limited(&req.model))
+    {
         Fault::RateLimited
     } else {
         s.next_fault()

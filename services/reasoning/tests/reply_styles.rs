@@ -97,6 +97,8 @@ enum Want {
         requests: u64,
         cause: Option<&'static str>,
     },
+    /// The clean answers after transport retries (not extra rounds).
+    Retried { requests: u64 },
     /// A typed failure after `requests` upstream requests, whose message says `says`.
     Fails {
         code: tonic::Code,
@@ -174,6 +176,12 @@ async fn check(spec: &str, want: Want) {
                     );
                     assert_eq!(rounds, 1.0, "{spec} {p}: one {cause} round");
                 }
+            }
+            Want::Retried { requests: n } => {
+                let (answer, info) = g.unwrap_or_else(|e| panic!("{spec} {p}: {e:?}"));
+                assert_eq!(answer, clean_answer, "{spec} {p}: decoded exactly");
+                assert_eq!((info.attempts, requests), (*n as u32, *n), "{spec} {p}");
+                assert_eq!(info.extra_rounds, 0, "{spec} {p}: retries are not rounds");
             }
             Want::Fails {
                 code,
@@ -296,6 +304,7 @@ styles! {
         requests: 1,
         says: "I cannot assist with that request",
     };
+    rate_limits_are_retried: "rate_limited" => Want::Retried { requests: 2 };
     empty_is_repaired: "empty" => repaired();
     empty_twice: "empty!" => Want::Fails {
         code: tonic::Code::FailedPrecondition,

@@ -64,7 +64,8 @@ struct Args {
     script: Vec<Fault>,
     /// How answers are written (clean, fenced, prose, think, extra_keys, case, strings,
     /// trailing_commas, python, listed, bare_list, parts, two_objects, positional,
-    /// verbose_think, reasoning_content, truncated, refusal, refusal_field, empty;
+    /// verbose_think, reasoning_content, truncated, refusal, refusal_field, empty,
+    /// rate_limited;
     /// `!` after a name keeps the style on repair turns). A request whose model id
     /// ends in `+<style>` gets that style.
     #[arg(long, env = "NAVI_EMULATOR_REPLY_STYLE", default_value = "clean")]

@@ -52,10 +52,13 @@ pub enum ReplyStyle {
     RefusalField,
     /// Empty content.
     Empty,
+    /// Every other request of the model answered 429 with Retry-After (the others
+    /// clean): a provider's rate limit, which retries absorb.
+    RateLimited,
 }
 
 impl ReplyStyle {
-    pub const ALL: [ReplyStyle; 20] = [
+    pub const ALL: [ReplyStyle; 21] = [
         ReplyStyle::Clean,
         ReplyStyle::Fenced,
         ReplyStyle::Prose,
@@ -76,6 +79,7 @@ impl ReplyStyle {
         ReplyStyle::Refusal,
         ReplyStyle::RefusalField,
         ReplyStyle::Empty,
+        ReplyStyle::RateLimited,
     ];
 
     pub fn name(self) -> &'static str {
@@ -100,6 +104,7 @@ impl ReplyStyle {
             ReplyStyle::Refusal => "refusal",
             ReplyStyle::RefusalField => "refusal_field",
             ReplyStyle::Empty => "empty",
+            ReplyStyle::RateLimited => "rate_limited",
         }
     }
 }
@@ -219,7 +224,7 @@ pub fn write(
 ) -> Written {
     let compact = answer.to_string();
     match style {
-        ReplyStyle::Clean => Written::text(compact),
+        ReplyStyle::Clean | ReplyStyle::RateLimited => Written::text(compact),
         ReplyStyle::Fenced => Written::text(format!(
             "```json\n{}\n```",
             serde_json::to_string_pretty(answer).unwrap_or(compact)
