@@ -1,6 +1,7 @@
 //! The reasoning service: Decompose, RankViews, RefineView, VerifyProgress and
 //! Describe over a named backbone, either an OpenAI-compatible VLM (real prompts,
-//! images as base64 parts, JSON answers validated with one repair round, retries,
+//! images as base64 parts, replies read as real models write them and validated,
+//! failures sorted by cause (refused, truncated, invalid after one repair), retries,
 //! per-backbone concurrency and rate limits, costs, a Redis response cache) or the
 //! built-in rule-based backbone `navi-rules`. The crate also holds the VLM emulator
 //! that speaks the same protocol, and the decomposition report.
