@@ -1,11 +1,12 @@
 //! Discrete agent motion with collision against walls and furniture.
 //!
-//! Collision model: **sliding** (like Habitat's navmesh `try_step`). A forward move is
-//! split into 2 cm sub-steps; a sub-step that would leave the navigable area (the
-//! grid inflated by the agent radius) is retried along x only, then along z only
-//! (walls and furniture are axis-aligned, so this slides along the obstacle); if
-//! neither works the agent stops there. `collided` is true whenever any sub-step was
-//! blocked or deflected. Turning never collides.
+//! Collision model: **sliding** by default (like Habitat's navmesh `try_step`). A
+//! forward move is split into 2 cm sub-steps; a sub-step that would leave the
+//! navigable area (the grid inflated by the agent radius) is retried along x only,
+//! then along z only (walls and furniture are axis-aligned, so this slides along the
+//! obstacle); if neither works the agent stops there. With `sliding` off (a robot's
+//! bumper) the first blocked sub-step ends the move where it is. `collided` is true
+//! whenever any sub-step was blocked or deflected. Turning never collides.
 
 use rand::Rng;
 
@@ -79,6 +80,13 @@ pub struct MotionConfig {
     pub forward_step_m: f32,
     pub turn_step_deg: f32,
     pub actuation_noise: Option<ActuationNoise>,
+    /// Slide along obstacles (true) or stop at the first contact (false).
+    #[serde(default = "sliding_default")]
+    pub sliding: bool,
+}
+
+fn sliding_default() -> bool {
+    true
 }
 
 impl Default for MotionConfig {
@@ -87,6 +95,7 @@ impl Default for MotionConfig {
             forward_step_m: 0.25,
             turn_step_deg: 10.0,
             actuation_noise: None,
+            sliding: true,
         }
     }
 }
@@ -98,6 +107,7 @@ impl MotionConfig {
             forward_step_m: 0.25,
             turn_step_deg: 15.0,
             actuation_noise: None,
+            sliding: true,
         }
     }
     /// The paper's robot: 0.5 m forward, 30 degree turns.
@@ -106,6 +116,7 @@ impl MotionConfig {
             forward_step_m: 0.5,
             turn_step_deg: 30.0,
             actuation_noise: None,
+            sliding: true,
         }
     }
 }
@@ -121,6 +132,23 @@ fn gaussian<R: Rng + ?Sized>(rng: &mut R) -> f32 {
     let u1: f32 = rng.random::<f32>().max(1e-7);
     let u2: f32 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Move `from` by (dx, dz) without sliding: the first blocked 2 cm sub-step ends the
+/// move there. Returns the end point and whether it was blocked.
+pub fn stop_move(nav: &NavGrid, from: [f32; 3], dx: f32, dz: f32) -> ([f32; 3], bool) {
+    let len = (dx * dx + dz * dz).sqrt();
+    let n = (len / 0.02).ceil().max(1.0) as usize;
+    let (sx, sz) = (dx / n as f32, dz / n as f32);
+    let mut p = from;
+    for _ in 0..n {
+        if !nav.is_navigable(p[0] + sx, p[2] + sz) {
+            return (p, true);
+        }
+        p[0] += sx;
+        p[2] += sz;
+    }
+    (p, false)
 }
 
 /// Move `from` by (dx, dz) with sliding; returns the end point and whether blocked.
@@ -179,7 +207,8 @@ fn apply(
         Action::MoveForward => {
             let yaw = wrap_angle(pose.yaw_rad + dt);
             let d = (cfg.forward_step_m + df).max(0.0);
-            let (p, collided) = slide_move(nav, pose.position, -yaw.sin() * d, -yaw.cos() * d);
+            let mover = if cfg.sliding { slide_move } else { stop_move };
+            let (p, collided) = mover(nav, pose.position, -yaw.sin() * d, -yaw.cos() * d);
             StepOutcome {
                 pose: Pose {
                     position: p,

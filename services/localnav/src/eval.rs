@@ -103,6 +103,7 @@ impl EvalOptions {
             forward_step_m: self.forward_step_m,
             turn_step_deg: self.turn_step_deg,
             actuation_noise: None,
+            sliding: true,
         }
     }
 

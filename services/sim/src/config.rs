@@ -41,6 +41,12 @@ pub struct SimConfig {
     pub height: u32,
     pub hfov_deg: f32,
     pub sensor_noise_std: f32,
+    /// Slide along obstacles (Habitat's default) or stop at contact (a robot).
+    pub sliding: bool,
+    /// Gaussian actuation noise: std of the forward distance (m) and of the heading
+    /// error per action (degrees); 0 and 0 is none.
+    pub actuation_forward_std_m: f32,
+    pub actuation_turn_std_deg: f32,
     pub success_radius_m: f32,
     pub frame_encoding: FrameEncoding,
     /// Worlds kept built in memory.
@@ -63,6 +69,9 @@ impl Default for SimConfig {
             height: 224,
             hfov_deg: 90.0,
             sensor_noise_std: 0.0,
+            sliding: true,
+            actuation_forward_std_m: 0.0,
+            actuation_turn_std_deg: 0.0,
             success_radius_m: 3.0,
             frame_encoding: FrameEncoding::Raw,
             world_cache: 16,
@@ -120,6 +129,19 @@ impl SimConfig {
             height: s.bounded("HEIGHT", d.height, 16, 2048)?,
             hfov_deg: s.bounded("HFOV_DEG", d.hfov_deg, 10.0, 170.0)?,
             sensor_noise_std: s.bounded("SENSOR_NOISE_STD", d.sensor_noise_std, 0.0, 64.0)?,
+            sliding: s.get("SLIDING", d.sliding)?,
+            actuation_forward_std_m: s.bounded(
+                "ACTUATION_FORWARD_STD_M",
+                d.actuation_forward_std_m,
+                0.0,
+                1.0,
+            )?,
+            actuation_turn_std_deg: s.bounded(
+                "ACTUATION_TURN_STD_DEG",
+                d.actuation_turn_std_deg,
+                0.0,
+                45.0,
+            )?,
             success_radius_m: s.bounded("SUCCESS_RADIUS_M", d.success_radius_m, 0.1, 50.0)?,
             frame_encoding,
             world_cache: s.bounded("WORLD_CACHE", d.world_cache, 1, 1024)?,
@@ -132,7 +154,13 @@ impl SimConfig {
         navi_world::MotionConfig {
             forward_step_m: self.forward_step_m,
             turn_step_deg: self.turn_step_deg,
-            actuation_noise: None,
+            actuation_noise: (self.actuation_forward_std_m > 0.0
+                || self.actuation_turn_std_deg > 0.0)
+                .then_some(navi_world::ActuationNoise {
+                    forward_std_m: self.actuation_forward_std_m,
+                    turn_std_deg: self.actuation_turn_std_deg,
+                }),
+            sliding: self.sliding,
         }
     }
 

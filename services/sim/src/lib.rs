@@ -12,8 +12,9 @@
 
 pub mod benchmark;
 pub mod config;
+pub mod oracle;
 pub mod service;
 pub mod sessions;
 
 pub use config::SimConfig;
-pub use service::{Sim, SimService, run};
+pub use service::{Sim, SimService, run, run_with_oracle};

@@ -39,6 +39,7 @@ impl Common {
             forward_step_m: self.forward_step_m,
             turn_step_deg: self.turn_step_deg,
             actuation_noise: None,
+            sliding: true,
         }
     }
 }

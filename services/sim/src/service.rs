@@ -52,6 +52,8 @@ impl SplitData {
 
 pub struct SimService {
     cfg: SimConfig,
+    /// Evaluation-only truth of rendered frames (oracle perception), when asked for.
+    oracle: Option<Arc<crate::oracle::FrameLabelStore>>,
     splits: Mutex<HashMap<String, Arc<OnceCell<Arc<SplitData>>>>>,
     worlds: Mutex<Vec<(String, Arc<World>)>>,
     sessions: SessionStore,
@@ -92,6 +94,7 @@ impl SimService {
         let sessions = SessionStore::new(cfg.max_sessions, cfg.idle_timeout);
         SimService {
             cfg,
+            oracle: None,
             splits: Mutex::new(HashMap::new()),
             worlds: Mutex::new(Vec::new()),
             sessions,
@@ -100,6 +103,13 @@ impl SimService {
 
     pub fn config(&self) -> &SimConfig {
         &self.cfg
+    }
+
+    /// Records the truth of every frame its sessions render in `store`
+    /// (evaluation-only: the error ladder's oracle perception).
+    pub fn with_oracle(mut self, store: Arc<crate::oracle::FrameLabelStore>) -> Self {
+        self.oracle = Some(store);
+        self
     }
 
     pub fn sessions(&self) -> &SessionStore {
@@ -338,11 +348,16 @@ impl Environment for Sim {
         let cfg = self.cfg.clone();
         let id = uuid::Uuid::new_v4().to_string();
         let sid = id.clone();
-        let mut session =
-            tokio::task::spawn_blocking(move || Session::new(sid, episode, world, &cfg))
-                .await
-                .map_err(internal)?
-                .map_err(session_status)?;
+        let oracle = self.oracle.clone();
+        let mut session = tokio::task::spawn_blocking(move || {
+            Session::new(sid, episode, world, &cfg).map(|s| match oracle {
+                Some(o) => s.with_oracle(o),
+                None => s,
+            })
+        })
+        .await
+        .map_err(internal)?
+        .map_err(session_status)?;
         let rgb = tokio::task::spawn_blocking(move || {
             let rgb = session.render_rgb();
             (session, rgb)
@@ -518,8 +533,22 @@ pub async fn run(
     listener: tokio::net::TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), navi_service::ServeError> {
+    run_with_oracle(cfg, listener, shutdown, None).await
+}
+
+/// [`run`], recording rendered frames' truth in `oracle` when given (evaluation-only).
+pub async fn run_with_oracle(
+    cfg: SimConfig,
+    listener: tokio::net::TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+    oracle: Option<Arc<crate::oracle::FrameLabelStore>>,
+) -> Result<(), navi_service::ServeError> {
     let server_cfg = cfg.server.clone();
-    let svc = Sim(Arc::new(SimService::new(cfg)));
+    let svc = SimService::new(cfg);
+    let svc = Sim(Arc::new(match oracle {
+        Some(o) => svc.with_oracle(o),
+        None => svc,
+    }));
     let reaper = {
         let svc = svc.clone();
         tokio::spawn(async move {

@@ -51,6 +51,10 @@ pub struct Session {
     collisions: u32,
     success_radius_m: f32,
     last_used: Instant,
+    /// Actuation noise, seeded per episode so that a run is reproducible.
+    rng: rand_chacha::ChaCha8Rng,
+    /// Evaluation-only: where rendered frames' truth goes (oracle perception).
+    oracle: Option<std::sync::Arc<crate::oracle::FrameLabelStore>>,
 }
 
 impl Session {
@@ -82,6 +86,18 @@ impl Session {
             .map(|g| g.radius)
             .filter(|r| *r > 0.0)
             .unwrap_or(cfg.success_radius_m);
+        let rng = {
+            use rand::SeedableRng;
+            let tag = episode
+                .episode
+                .episode_id
+                .to_string()
+                .bytes()
+                .fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+                    (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+                });
+            rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ tag)
+        };
         Ok(Session {
             id,
             episode,
@@ -97,6 +113,8 @@ impl Session {
             collisions: 0,
             success_radius_m: radius,
             last_used: Instant::now(),
+            rng,
+            oracle: None,
         })
     }
 
@@ -112,10 +130,35 @@ impl Session {
         self.max_actions.saturating_sub(self.actions_taken)
     }
 
-    /// Renders the current view; RGB only leaves this function.
+    /// Keeps the truth of every frame rendered from now on in `store`
+    /// (evaluation-only; the error ladder's oracle perception reads it).
+    pub fn with_oracle(mut self, store: std::sync::Arc<crate::oracle::FrameLabelStore>) -> Self {
+        self.oracle = Some(store);
+        self
+    }
+
+    /// Renders the current view; RGB only leaves this function (the label map goes
+    /// to the evaluation-side oracle store, when one is attached).
     pub fn render_rgb(&mut self) -> Vec<u8> {
         self.last_used = Instant::now();
-        self.renderer.render(&self.world, &self.pose).rgb.clone()
+        let f = self.renderer.render(&self.world, &self.pose);
+        if let Some(store) = &self.oracle {
+            let room = f.room.and_then(|r| {
+                serde_json::to_value(r)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+            });
+            store.record(
+                f.width as u32,
+                f.height as u32,
+                &f.rgb,
+                crate::oracle::FrameTruth {
+                    labels: f.labels.clone(),
+                    room,
+                },
+            );
+        }
+        f.rgb.clone()
     }
 
     /// Executes one action. STOP ends the episode; so does the action limit.
@@ -128,7 +171,13 @@ impl Session {
         if action == Action::Stop {
             self.stop_called = true;
         } else {
-            let out = navi_world::step(self.world.nav(), &self.pose, action, &self.motion);
+            let out = navi_world::step_noisy(
+                self.world.nav(),
+                &self.pose,
+                action,
+                &self.motion,
+                &mut self.rng,
+            );
             if out.collided {
                 self.collisions += 1;
             }
@@ -339,6 +388,10 @@ mod tests {
             max_actions,
             ..SimConfig::default()
         };
+        session_with(start_yaw, &cfg, ep)
+    }
+
+    fn session_with(_yaw: f32, cfg: &SimConfig, ep: R2rEpisode) -> Session {
         Session::new(
             "s".into(),
             EpisodeRef {
@@ -347,9 +400,14 @@ mod tests {
                 gt: None,
             },
             l_world(),
-            &cfg,
+            cfg,
         )
         .expect("session")
+    }
+
+    fn session_cfg(start_yaw: f32, cfg: SimConfig) -> Session {
+        let base = session(start_yaw, cfg.max_actions);
+        session_with(start_yaw, &cfg, base.episode.episode.clone())
     }
 
     fn run(s: &mut Session, plan: &[(Action, usize)]) {
@@ -436,5 +494,53 @@ mod tests {
         let (m, collisions, _) = s.metrics().expect("metrics");
         assert!((m.path_length_m - 0.65).abs() < 0.03, "{}", m.path_length_m);
         assert!(collisions >= 3, "{collisions}");
+    }
+
+    #[test]
+    fn without_sliding_a_glancing_wall_stops_the_body() {
+        // 30 degrees off the wall's normal: sliding carries the body along the wall,
+        // a bumper stops it at the first contact.
+        let plan = [(Action::TurnRight, 2), (Action::MoveForward, 8)];
+        let mut slide = session_cfg(0.0, SimConfig::default());
+        run(&mut slide, &plan);
+        let mut stop = session_cfg(
+            0.0,
+            SimConfig {
+                sliding: false,
+                ..SimConfig::default()
+            },
+        );
+        run(&mut stop, &plan);
+        let (a, ca, _) = slide.metrics().expect("metrics");
+        let (b, cb, _) = stop.metrics().expect("metrics");
+        assert!(ca > 0 && cb > 0, "both touch the wall: {ca} {cb}");
+        assert!(
+            a.path_length_m > b.path_length_m + 0.3,
+            "slide {} vs stop {}",
+            a.path_length_m,
+            b.path_length_m
+        );
+    }
+
+    #[test]
+    fn actuation_noise_is_seeded_and_moves_the_body_off_the_plan() {
+        let plan = [(Action::TurnRight, 3), (Action::MoveForward, 8)];
+        let noisy = || SimConfig {
+            actuation_forward_std_m: 0.05,
+            actuation_turn_std_deg: 2.0,
+            ..SimConfig::default()
+        };
+        let end = |cfg: SimConfig| {
+            let mut s = session_cfg(EAST, cfg);
+            run(&mut s, &plan);
+            s.pose
+        };
+        let exact = end(SimConfig::default());
+        let (a, b) = (end(noisy()), end(noisy()));
+        assert_eq!(a, b, "the same seed and episode give the same noise");
+        let off = (a.position[0] - exact.position[0]).hypot(a.position[2] - exact.position[2]);
+        assert!(off > 1e-3 && off < 1.0, "{off}");
+        assert!(noisy().motion().actuation_noise.is_some());
+        assert!(SimConfig::default().motion().actuation_noise.is_none());
     }
 }

@@ -46,5 +46,5 @@ pub async fn spawn_sim(cfg: SimConfig) -> SimHandle {
 
 pub fn real_opennav() -> std::path::PathBuf {
     std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz")
+        .join("../../data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz")
 }
