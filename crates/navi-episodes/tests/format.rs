@@ -11,7 +11,7 @@ use navi_episodes::format::*;
 fn data_dir() -> PathBuf {
     match std::env::var_os("NAVI_R2R_CE_DIR") {
         Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/r2r-ce"),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/r2r-ce"),
     }
 }
 

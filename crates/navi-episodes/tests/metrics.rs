@@ -317,8 +317,7 @@ fn aggregate_means_and_counts() {
 #[test]
 fn real_ground_truth_scores_as_expected() {
     use navi_episodes::format::{read_episodes, read_ground_truth};
-    let dir =
-        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/r2r-ce");
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/r2r-ce");
     let dir = std::env::var_os("NAVI_R2R_CE_DIR").map_or(dir, std::path::PathBuf::from);
     let file = read_episodes(dir.join("OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz")).unwrap();
     let gt = read_ground_truth(dir.join("OpenNav_R2R-CE_100_v1-2_val_unseen_gt.json.gz")).unwrap();

@@ -1,6 +1,6 @@
 //! The phrase lexicon against a table of phrases and the classes they must map to
 //! (or "unmapped"). The `r2r` rows are noun phrases copied from the real R2R-CE
-//! instructions in ../shared/data/r2r-ce/; the test checks that each one really
+//! instructions in data/r2r-ce/ (vendored); the test checks that each one really
 //! occurs there.
 
 use navi_perception::lexicon::{Resolution, resolve};
@@ -177,7 +177,7 @@ const TABLE: &[(&str, &[&str], bool)] = &[
 
 fn instructions() -> String {
     let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz");
+        .join("../../data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz");
     let file = navi_episodes::format::read_episodes(&path)
         .unwrap_or_else(|e| panic!("the real R2R-CE episodes at {}: {e}", path.display()));
     file.episodes

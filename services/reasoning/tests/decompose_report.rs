@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 fn data() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz")
+        .join("../../data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz")
 }
 
 #[test]
