@@ -168,6 +168,7 @@ async fn sweep(
         redis_url: None,
         vlm_concurrency: largest.max(8),
         emulator_evidence: !remote_vlm,
+        oracle_perception: false,
     })
     .await?;
     let list = cluster
@@ -429,6 +430,7 @@ async fn rpc(
             redis_url: None,
             vlm_concurrency: 8,
             emulator_evidence: true,
+            oracle_perception: false,
         })
         .await?,
     );

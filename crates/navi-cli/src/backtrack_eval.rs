@@ -19,17 +19,22 @@ pub async fn evaluate(
     episodes: usize,
     forward: u32,
     radius_m: f64,
+    world: &crate::cli::WorldArgs,
+    correct: bool,
 ) -> anyhow::Result<serde_json::Value> {
     let started = std::time::Instant::now();
+    let mut sim = navi_sim::SimConfig {
+        episodes_per_split: episodes.max(1),
+        ..navi_sim::SimConfig::default()
+    };
+    world.apply(&mut sim);
     let cluster = Cluster::start(ClusterOptions {
-        sim: navi_sim::SimConfig {
-            episodes_per_split: episodes.max(1),
-            ..navi_sim::SimConfig::default()
-        },
+        sim,
         emulator: navi_reasoning::emulator::EmulatorConfig::default(),
         redis_url: None,
         vlm_concurrency: 8,
         emulator_evidence: true,
+        oracle_perception: world.oracle_perception,
     })
     .await?;
     let (mut errors, mut walked) = (Vec::new(), Vec::new());
@@ -42,14 +47,20 @@ pub async fn evaluate(
                 .await
                 .with_context(|| format!("episode {id}"))?;
         let mut services = cluster.services.clone();
-        let r =
-            match navi_orchestrator::agent::out_and_back(&mut body, &mut services, forward).await {
-                Ok(r) => r,
-                Err(e) => {
-                    failed.push(format!("{id}: {e}"));
-                    continue;
-                }
-            };
+        let r = match navi_orchestrator::agent::out_and_back(
+            &mut body,
+            &mut services,
+            forward,
+            correct,
+        )
+        .await
+        {
+            Ok(r) => r,
+            Err(e) => {
+                failed.push(format!("{id}: {e}"));
+                continue;
+            }
+        };
         let t = cluster
             .eval
             .clone()
@@ -99,6 +110,8 @@ pub async fn evaluate(
     Ok(serde_json::json!({
         "episodes": errors.len(),
         "forward_steps": forward,
+        "match_view_correction": correct,
+        "world": world,
         "radius_m": radius_m,
         "return_success_rate": errors.iter().filter(|e| **e < radius_m).count() as f64 / n,
         "return_error_m": {"mean": mean(&errors), "p50": pct(0.5), "p90": pct(0.9), "max": pct(1.0)},

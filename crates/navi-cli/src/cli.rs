@@ -112,8 +112,12 @@ pub enum Command {
     },
 }
 
-/// The real R2R-CE instructions shipped beside the repository.
-pub const OPENNAV: &str = "../shared/data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz";
+/// The real R2R-CE instructions vendored in the repository (data/r2r-ce/), found
+/// from any working directory.
+pub const OPENNAV: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../data/r2r-ce/OpenNav_R2R-CE_100_v1-2_val_unseen.json.gz"
+);
 
 #[derive(Subcommand)]
 pub enum Bench {
@@ -187,6 +191,11 @@ pub enum Eval {
         forward: u32,
         #[arg(long, default_value_t = 1.0)]
         radius_m: f64,
+        /// Come back by replaying the edge only, without MatchView's correction.
+        #[arg(long)]
+        no_match_view: bool,
+        #[command(flatten)]
+        world: WorldArgs,
         #[arg(long)]
         json: bool,
     },
@@ -201,12 +210,167 @@ pub enum Eval {
     },
 }
 
+/// A hop budget, or `none`: the paper's "w/o anchor graph and recovery" row (no
+/// visits, no association, no backtracking).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Hops {
+    None,
+    Budget(u32),
+}
+
+impl std::str::FromStr for Hops {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "none" => Ok(Hops::None),
+            n => n
+                .parse()
+                .map(Hops::Budget)
+                .map_err(|_| format!("{n:?} is not a hop budget (none, 0, 1, 2, ...)")),
+        }
+    }
+}
+
+impl std::fmt::Display for Hops {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Hops::None => write!(f, "none"),
+            Hops::Budget(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+impl Hops {
+    /// The loop's (hops, graph) for this budget.
+    pub fn loop_params(self) -> (u32, bool) {
+        match self {
+            Hops::None => (0, false),
+            Hops::Budget(n) => (n, true),
+        }
+    }
+}
+
+/// Collisions in the built-in simulator.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Collisions {
+    /// Slide along obstacles (Habitat's navmesh).
+    Slide,
+    /// Stop at the first contact (a robot's bumper).
+    Stop,
+}
+
+/// Where perception's answers come from.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum PerceptionMode {
+    /// The shipped navi-seg model.
+    Model,
+    /// Evaluation-only error ladder: the simulator's label maps of the frames it
+    /// rendered, behind the same Perception contract.
+    Oracle,
+}
+
+/// The built-in benchmark's world and protocol (the paper's by default: 0.25 m
+/// forward, 10 degree turns, 500 actions, success within 3 m).
+#[derive(clap::Args, Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct WorldArgs {
+    /// Generator seed of the built-in benchmark (2026: the reported val_unseen).
+    #[arg(long, default_value_t = 2026)]
+    pub seed: u64,
+    /// Turn step in degrees (the paper: 10; VLN-CE: 15).
+    #[arg(long, default_value_t = 10.0)]
+    pub turn_step_deg: f32,
+    #[arg(long, value_enum, default_value_t = Collisions::Slide)]
+    pub collisions: Collisions,
+    /// Gaussian actuation noise `FORWARD_M,TURN_DEG` (standard deviations per action),
+    /// e.g. `0.05,2`.
+    #[arg(long, value_parser = parse_noise)]
+    pub actuation_noise: Option<(f32, f32)>,
+    /// Evaluation-only error ladder: perception answers from the simulator's label
+    /// maps of the frames it rendered, behind the same Perception contract.
+    #[arg(long)]
+    pub oracle_perception: bool,
+}
+
+impl Default for WorldArgs {
+    fn default() -> Self {
+        WorldArgs {
+            seed: 2026,
+            turn_step_deg: 10.0,
+            collisions: Collisions::Slide,
+            actuation_noise: None,
+            oracle_perception: false,
+        }
+    }
+}
+
+fn parse_noise(s: &str) -> Result<(f32, f32), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected FORWARD_M,TURN_DEG"))?;
+    let f: f32 = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("{a:?} is not metres"))?;
+    let t: f32 = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("{b:?} is not degrees"))?;
+    if !(0.0..=1.0).contains(&f) || !(0.0..=45.0).contains(&t) {
+        return Err(format!("{s:?}: forward 0..1 m, turn 0..45 deg"));
+    }
+    Ok((f, t))
+}
+
+impl WorldArgs {
+    /// Sets the simulator's protocol and noise from these options.
+    pub fn apply(&self, sim: &mut navi_sim::SimConfig) {
+        sim.seed = self.seed;
+        sim.turn_step_deg = self.turn_step_deg;
+        sim.sliding = self.collisions == Collisions::Slide;
+        let (f, t) = self.actuation_noise.unwrap_or((0.0, 0.0));
+        sim.actuation_forward_std_m = f;
+        sim.actuation_turn_std_deg = t;
+    }
+
+    /// A short label of what differs from the default protocol (`""` if nothing).
+    pub fn label(&self) -> String {
+        let d = WorldArgs::default();
+        let mut parts = Vec::new();
+        if self.seed != d.seed {
+            parts.push(format!("seed={}", self.seed));
+        }
+        if self.turn_step_deg != d.turn_step_deg {
+            parts.push(format!("turn={}", self.turn_step_deg));
+        }
+        if self.collisions != d.collisions {
+            parts.push("collisions=stop".to_string());
+        }
+        if let Some((f, t)) = self.actuation_noise {
+            parts.push(format!("noise={f},{t}"));
+        }
+        if self.oracle_perception {
+            parts.push("perception=oracle".to_string());
+        }
+        parts.join(",")
+    }
+}
+
 /// Agent and output options shared by `navi demo` and `navi run`.
 #[derive(clap::Args)]
 pub struct AgentArgs {
-    /// Exploration budget (outward hops); 0 is the paper's "no graph" ablation.
-    #[arg(long, default_value_t = 1)]
-    pub hops: u32,
+    /// Exploration budget (outward hops), or `none`: the paper's "w/o anchor graph
+    /// and recovery" row (no visits, no association, no backtracking).
+    #[arg(long, default_value = "1")]
+    pub hops: Hops,
+    #[command(flatten)]
+    pub world: WorldArgs,
     /// `emulator` (OpenAI protocol) or `navi-rules` (in-process rules).
     #[arg(long, default_value = "emulator")]
     pub backbone: String,

@@ -27,6 +27,24 @@ pub struct ClusterOptions {
     /// VLM would cost this node nothing but the request: the load test uses that to
     /// measure the node's own cost.
     pub emulator_evidence: bool,
+    /// The error ladder's oracle perception (evaluation-only): perception answers
+    /// from the simulator's label maps of the frames it rendered, behind the same
+    /// Perception contract, so the agent side is unchanged.
+    pub oracle_perception: bool,
+}
+
+/// Frames the oracle store keeps (about 50 KB of labels each at 224 x 224).
+const ORACLE_FRAMES: usize = 2048;
+
+/// The simulator's store of rendered frames, as perception's oracle.
+struct SimOracle(std::sync::Arc<navi_sim::oracle::FrameLabelStore>);
+
+impl navi_perception::OracleLabels for SimOracle {
+    fn lookup(&self, image: &navi_domain::RgbImage) -> Option<(Vec<u8>, Option<String>)> {
+        self.0
+            .lookup(image.width, image.height, &image.data)
+            .map(|t| (t.labels, t.room))
+    }
 }
 
 pub struct Cluster {
@@ -128,6 +146,9 @@ impl Cluster {
             }};
         }
 
+        let oracle = opts
+            .oracle_perception
+            .then(|| std::sync::Arc::new(navi_sim::oracle::FrameLabelStore::new(ORACLE_FRAMES)));
         let mut percfg = navi_perception::PerceptionConfig::default();
         let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
             .join(navi_perception::navi_seg::CARD_FILE)
@@ -136,7 +157,12 @@ impl Cluster {
             let (l, a) = listener().await?;
             addrs.push(("perception", a));
             percfg.server.max_message_bytes = MAX_MSG;
-            spawn!("perception", |stop| navi_perception::run(percfg, l, stop));
+            let po: Option<std::sync::Arc<dyn navi_perception::OracleLabels>> = oracle
+                .clone()
+                .map(|o| std::sync::Arc::new(SimOracle(o)) as _);
+            spawn!("perception", |stop| navi_perception::run_with_oracle(
+                percfg, l, stop, po
+            ));
         } else {
             tracing::warn!(
                 model_dir = %percfg.model_dir.display(),
@@ -164,8 +190,13 @@ impl Cluster {
         let (l, a) = listener().await?;
         addrs.push(("vlm-emulator", a));
         let emu_addr = a;
-        let emu =
-            navi_reasoning::emulator::Emulator::with_evidence(opts.emulator.clone(), evidence);
+        // Answers grounded in oracle perception are other answers: a model id of
+        // their own keeps the response cache from mixing the two.
+        let mut emulator = opts.emulator.clone();
+        if opts.oracle_perception {
+            emulator.model = format!("{}-oracle-perception", emulator.model);
+        }
+        let emu = navi_reasoning::emulator::Emulator::with_evidence(emulator.clone(), evidence);
         spawn!("vlm-emulator", |stop| navi_reasoning::emulator::serve(
             emu, l, stop
         ));
@@ -174,7 +205,8 @@ impl Cluster {
         addrs.push(("environment+evaluator", a));
         let mut sim = opts.sim.clone();
         sim.server.max_message_bytes = MAX_MSG;
-        spawn!("sim", |stop| navi_sim::run(sim, l, stop));
+        let so = oracle.clone();
+        spawn!("sim", |stop| navi_sim::run_with_oracle(sim, l, stop, so));
 
         let (l, a) = listener().await?;
         addrs.push(("reasoning", a));
@@ -186,7 +218,7 @@ impl Cluster {
         let mut backbone = navi_reasoning::BackboneConfig::openai(
             "emulator",
             &format!("http://{emu_addr}/v1"),
-            &opts.emulator.model,
+            &emulator.model,
         );
         backbone.max_concurrency = opts.vlm_concurrency.max(1);
         rcfg.backbones.push(backbone);

@@ -106,6 +106,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         agent:
             AgentArgs {
                 hops,
+                world,
                 backbone,
                 concurrency,
                 report_dir,
@@ -121,7 +122,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     let redis_url = std::env::var("NAVI_REDIS_URL")
         .ok()
         .or_else(|| Some("redis://127.0.0.1:6379".into()));
-    let sim = navi_sim::SimConfig {
+    let mut sim = navi_sim::SimConfig {
         episodes_per_split: episodes.max(1),
         datasets: dataset
             .iter()
@@ -129,6 +130,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             .collect(),
         ..navi_sim::SimConfig::default()
     };
+    world.apply(&mut sim);
     let started = std::time::Instant::now();
     let mut cluster = match &remote {
         Some(r) => cluster::Cluster::connect(r).await?,
@@ -139,6 +141,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
                 redis_url,
                 vlm_concurrency: 8,
                 emulator_evidence: true,
+                oracle_perception: world.oracle_perception,
             })
             .await?
         }
@@ -165,9 +168,11 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         .map(|e| e.episode_id)
         .take(episodes)
         .collect();
+    let (hops_budget, graph) = hops.loop_params();
     let cfg = navi_orchestrator::AgentConfig {
         backbone,
-        hops,
+        hops: hops_budget,
+        graph,
         refine,
         ..navi_orchestrator::AgentConfig::default()
     };
@@ -192,6 +197,8 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     let report = serde_json::json!({
         "split": split,
         "dataset": dataset,
+        "hops": hops.to_string(),
+        "world": world,
         "config": cfg,
         "summary": summary,
         "wall_time_s": started.elapsed().as_secs_f64(),
@@ -209,12 +216,12 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "\n{:<8} {:>7} {:>7} {:>7} {:>6} {:>7} {:>6}  error",
-            "episode", "success", "oracle", "NE m", "SPL", "actions", "cycles"
+            "\n{:<8} {:>7} {:>7} {:>7} {:>6} {:>7} {:>6}  {:<20} error",
+            "episode", "success", "oracle", "NE m", "SPL", "actions", "cycles", "lost as"
         );
         for r in &results {
             println!(
-                "{:<8} {:>7} {:>7} {:>7.2} {:>6.2} {:>7} {:>6}  {}",
+                "{:<8} {:>7} {:>7} {:>7.2} {:>6.2} {:>7} {:>6}  {:<20} {}",
                 r.episode_id,
                 r.success,
                 r.oracle_success,
@@ -222,19 +229,33 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
                 r.spl,
                 r.actions,
                 r.outcome.cycles,
+                r.failure.map(|f| f.name()).unwrap_or("-"),
                 r.error.as_deref().unwrap_or("")
             );
         }
         println!(
-            "\n{} episodes ({} errors): SR {:.1} %  OSR {:.1} %  NE {:.2} m  SPL {:.3}  ({} VLM calls, {:.1} s)",
+            "\n{} episodes ({} errors), hops {hops}{}: SR {}  OSR {}  NE {} m  SPL {}  ({} VLM calls, {:.1} s)",
             summary.episodes,
             summary.errors,
-            summary.sr * 100.0,
-            summary.osr * 100.0,
-            summary.ne,
-            summary.spl,
+            match world.label() {
+                l if l.is_empty() => String::new(),
+                l => format!(", {l}"),
+            },
+            summary.sr_ci.show(true),
+            summary.osr_ci.show(true),
+            summary.ne_ci.show(false),
+            summary.spl_ci.show(false),
             summary.vlm_calls,
             started.elapsed().as_secs_f64()
+        );
+        println!(
+            "lost: {}",
+            summary
+                .failures
+                .iter()
+                .map(|(f, n)| format!("{} {n}", f.name()))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         println!("report: {}", report_path.display());
     }
@@ -331,12 +352,18 @@ fn main() -> anyhow::Result<()> {
                     episodes,
                     forward,
                     radius_m,
+                    no_match_view,
+                    world,
                     json,
                 },
         } => {
             let report = rt
                 .block_on(navi_cli::backtrack_eval::evaluate(
-                    episodes, forward, radius_m,
+                    episodes,
+                    forward,
+                    radius_m,
+                    &world,
+                    !no_match_view,
                 ))
                 .context("backtracking evaluation")?;
             print_report(&report, json)

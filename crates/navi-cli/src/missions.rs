@@ -112,6 +112,7 @@ pub async fn serve(a: ServeArgs) -> anyhow::Result<()> {
         redis_url: std::env::var("NAVI_REDIS_URL").ok(),
         vlm_concurrency: 8,
         emulator_evidence: true,
+        oracle_perception: false,
     })
     .await?;
     for (name, addr) in &cluster.addrs {

@@ -18,9 +18,12 @@ pub struct SweepArgs {
     /// `navi-rules`: in-process rules; or any configured backbone).
     #[arg(long, value_delimiter = ',', default_value = "emulator")]
     pub backbones: Vec<String>,
-    /// Hop budgets, comma-separated: one configuration each.
-    #[arg(long, value_delimiter = ',', default_value = "0,1,2,3")]
-    pub hops: Vec<u32>,
+    /// Hop budgets, comma-separated: one configuration each; `none` is the paper's
+    /// "w/o anchor graph and recovery" row.
+    #[arg(long, value_delimiter = ',', default_value = "none,0,1,2,3")]
+    pub hops: Vec<crate::cli::Hops>,
+    #[command(flatten)]
+    pub world: crate::cli::WorldArgs,
     /// An R2R-CE file (gzipped or not) instead of a built-in split.
     #[arg(long, conflicts_with = "split")]
     pub episodes: Option<PathBuf>,
@@ -127,6 +130,9 @@ pub struct Setup {
     pub max_actions: Option<u32>,
     /// `--cluster` of the sweep, when it ran on running services.
     pub cluster: Option<String>,
+    /// The built-in simulator's protocol, noise and perception mode.
+    #[serde(default)]
+    pub world: crate::cli::WorldArgs,
 }
 
 /// A store URL fit for output: its password (from NAVI_DATABASE_URL, say) replaced.
@@ -195,6 +201,7 @@ pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result
                     .collect(),
                 ..navi_sim::SimConfig::default()
             };
+            setup.world.apply(&mut sim);
             if let Some(m) = setup.max_actions {
                 sim.max_actions = m;
             }
@@ -204,6 +211,7 @@ pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result
                 redis_url: redis_url(),
                 vlm_concurrency: 8,
                 emulator_evidence: true,
+                oracle_perception: setup.world.oracle_perception,
             })
             .await
         }
@@ -256,6 +264,7 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         episodes_per_split: args.limit.max(1),
         max_actions: args.max_actions,
         cluster: args.cluster.clone(),
+        world: args.world.clone(),
     };
     let cfg = worker_config(
         format!("sweep-{}", std::process::id()),
@@ -288,7 +297,10 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         .hops
         .iter()
         .map(|h| {
-            let c = Configuration::hops(*h);
+            let c = match h {
+                crate::cli::Hops::None => Configuration::no_graph(),
+                crate::cli::Hops::Budget(n) => Configuration::hops(*n),
+            };
             match args.max_cycles {
                 Some(m) => c.with("max_cycles", serde_json::json!(m)),
                 None => c,
@@ -569,10 +581,6 @@ pub fn write_report(report: &SweepReport, dir: &Path) -> anyhow::Result<Vec<Path
     Ok(files)
 }
 
-fn pct(x: f64) -> String {
-    format!("{:.1}", x * 100.0)
-}
-
 fn opt_ms(x: Option<f64>) -> String {
     x.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into())
 }
@@ -594,10 +602,16 @@ fn tables(r: &SweepReport) -> Tables {
                 t.configuration.clone(),
                 t.episodes.to_string(),
                 t.errors.to_string(),
-                pct(t.sr),
-                pct(t.osr),
-                format!("{:.2}", t.ne_m),
-                format!("{:.3}", t.spl),
+                t.sr_ci.show(true),
+                t.osr_ci.show(true),
+                t.ne_ci.show(false),
+                t.spl_ci.show(false),
+                t.failures
+                    .iter()
+                    .filter(|(_, n)| *n > 0)
+                    .map(|(f, n)| format!("{} {n}", f.name()))
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 format!("{:.3}", t.ndtw),
                 format!("{:.1}", t.mean_actions),
                 t.vlm_calls.to_string(),
@@ -659,10 +673,11 @@ fn tables(r: &SweepReport) -> Tables {
                 "configuration",
                 "episodes",
                 "errors",
-                "SR %",
-                "OSR %",
-                "NE m",
-                "SPL",
+                "SR % [95 %]",
+                "OSR % [95 %]",
+                "NE m [95 %]",
+                "SPL [95 %]",
+                "lost as",
                 "nDTW",
                 "actions",
                 "VLM calls",
@@ -755,8 +770,11 @@ pub fn markdown(r: &SweepReport) -> String {
     let p = &r.progress;
     format!(
         "# Sweep {id}: {label}\n\nCreated {created}. Jobs: {done} done, {failed} failed, \
-         {running} running, {queued} queued. SR, OSR and SPL over scored episodes; NE in \
-         metres.\n\n## Per backbone and configuration\n\n{res}\n## Latency per component\n\n\
+         {running} running, {queued} queued. SR, OSR, NE and SPL over every episode, an \
+         errored one counting as a failure; 95 % intervals (Wilson for SR and OSR, \
+         bootstrap over episodes for NE and SPL); NE in metres. \"lost as\": where each \
+         failed episode went (never_near, near_no_stop, stopped_early, \
+         stopped_wrong_place, out_of_actions, error).\n\n## Per backbone and configuration\n\n{res}\n## Latency per component\n\n\
          `vlm`: reasoning calls by kind (the service's measured latency); `phase`: cycle \
          phases the loop timed; `episode`: whole episodes.\n\n{lat}\n## Episodes\n\n{eps}",
         id = r.sweep.id,

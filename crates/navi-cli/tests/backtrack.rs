@@ -5,7 +5,8 @@
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn out_and_back_returns_to_the_start_and_confirms_it() {
-    let r = navi_cli::backtrack_eval::evaluate(3, 8, 0.5)
+    let world = navi_cli::cli::WorldArgs::default();
+    let r = navi_cli::backtrack_eval::evaluate(3, 8, 0.5, &world, true)
         .await
         .expect("evaluation");
     assert_eq!(r["episodes"], 3, "{r:#}");

@@ -15,6 +15,7 @@ async fn two_episodes_run_through_every_service() {
         redis_url: None,
         vlm_concurrency: 8,
         emulator_evidence: true,
+        oracle_perception: false,
     })
     .await
     .expect("cluster");
@@ -54,4 +55,66 @@ async fn two_episodes_run_through_every_service() {
     }
     let s = navi_orchestrator::runner::summarise(&results);
     assert_eq!(s.errors, 0);
+}
+
+/// One episode on a cluster whose emulator writes answers to `prompt` as refusals.
+async fn with_refusals(prompt: &str) -> navi_orchestrator::runner::EpisodeResult {
+    let emulator = navi_reasoning::emulator::EmulatorConfig {
+        reply_style: format!("refusal@{prompt}").parse().expect("style"),
+        ..Default::default()
+    };
+    let cluster = Cluster::start(ClusterOptions {
+        sim: navi_sim::SimConfig {
+            episodes_per_split: 1,
+            max_actions: 150,
+            ..navi_sim::SimConfig::default()
+        },
+        emulator,
+        redis_url: None,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
+        oracle_perception: false,
+    })
+    .await
+    .expect("cluster");
+    let cfg = navi_orchestrator::AgentConfig {
+        backbone: "emulator".into(),
+        ..Default::default()
+    };
+    navi_orchestrator::runner::run_one(
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        cluster.services.clone(),
+        "val_unseen",
+        "0",
+        &cfg,
+    )
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_ranking_or_verification_is_a_fallback_not_the_end_of_the_episode() {
+    for prompt in ["rank_views", "verify_progress"] {
+        let r = with_refusals(prompt).await;
+        assert!(r.error.is_none(), "{prompt}: {:?}", r.error);
+        assert!(
+            r.outcome.fallbacks >= 1,
+            "{prompt}: every refused answer is a recorded fallback: {:?}",
+            r.outcome
+        );
+        assert!(r.actions > 30, "{prompt}: the loop went on: {}", r.actions);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_decomposition_is_asked_again_then_ends_the_episode_with_its_cause() {
+    let r = with_refusals("decompose").await;
+    let err = r.error.as_deref().unwrap_or_default();
+    assert!(err.contains("refus"), "the cause is named: {err:?}");
+    assert_eq!(
+        r.outcome.fallbacks, 0,
+        "the outcome of an errored loop is not kept"
+    );
+    assert_eq!(r.failure, Some(navi_orchestrator::stats::Failure::Error));
+    assert!(!r.success);
 }

@@ -66,6 +66,7 @@ async fn the_cluster_starts_perception_when_the_model_is_shipped() {
         redis_url: None,
         vlm_concurrency: 8,
         emulator_evidence: true,
+        oracle_perception: false,
     })
     .await
     .expect("cluster");
@@ -100,4 +101,57 @@ async fn the_cluster_starts_perception_when_the_model_is_shipped() {
         .into_inner();
     assert_eq!(resp.results.len(), 1);
     assert_eq!(resp.unmapped_phrases, vec!["the treadmill"]);
+}
+
+/// The error ladder's oracle perception: behind the same Perception contract, the
+/// frames the simulator rendered are answered from its label maps (a room type with
+/// certainty, which no model gives), and a frame it never rendered from the model.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn oracle_perception_answers_rendered_frames_from_the_simulator() {
+    let cluster = navi_cli::cluster::Cluster::start(navi_cli::cluster::ClusterOptions {
+        sim: navi_sim::SimConfig {
+            episodes_per_split: 1,
+            ..navi_sim::SimConfig::default()
+        },
+        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+        redis_url: None,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
+        oracle_perception: true,
+    })
+    .await
+    .expect("cluster");
+    let Some(mut perception) = cluster.perception.clone() else {
+        eprintln!("SKIPPED: no navi-seg model: the oracle rides on navi-seg's backend");
+        return;
+    };
+    let reset = cluster
+        .env
+        .clone()
+        .reset(navi_proto::v1::ResetRequest {
+            split: "val_unseen".into(),
+            episode_id: "0".into(),
+        })
+        .await
+        .expect("reset")
+        .into_inner();
+    let frame = reset.observation.and_then(|o| o.rgb).expect("frame");
+    let unseen = navi_proto::v1::Image {
+        data: vec![128; frame.data.len()],
+        ..frame.clone()
+    };
+    let labels = perception
+        .scene_labels(navi_proto::v1::SceneLabelsRequest {
+            images: vec![frame, unseen],
+        })
+        .await
+        .expect("scene labels")
+        .into_inner()
+        .labels;
+    let top = |i: usize| labels[i].room_types.first().map(|r| r.score).unwrap_or(0.0);
+    assert_eq!(top(0), 1.0, "the rendered frame's room is the simulator's");
+    assert!(
+        top(1) < 1.0,
+        "a frame never rendered is the model's to judge"
+    );
 }

@@ -35,6 +35,7 @@ async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
         redis_url: None,
         vlm_concurrency: 8,
         emulator_evidence: true,
+        oracle_perception: false,
     })
     .await
     .expect("cluster");

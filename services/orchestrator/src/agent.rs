@@ -52,6 +52,10 @@ pub struct AgentConfig {
     pub backbone: String,
     /// Exploration budget in outward hops per sub-goal; 0 disables recovery.
     pub hops: u32,
+    /// The anchor graph: visits, association and recovery. Off is the paper's
+    /// "w/o anchor graph and recovery" row (`--hops none`): no BuildVisit, no
+    /// Associate, no backtracking; greedy until the terminal commit or the budget.
+    pub graph: bool,
     /// Steps a motion segment may take.
     pub segment_max_steps: u32,
     /// Where the target point sits in the chosen view, as a fraction of the height
@@ -64,6 +68,14 @@ pub struct AgentConfig {
     /// measured on the demo, refined points made local navigation lose its track
     /// (OSR 0 % against 20 % without; docs/benchmarks.md).
     pub refine: bool,
+    /// Forward steps taken on after arriving at a doorway a room change aimed for
+    /// (0: stop on the threshold).
+    pub through_steps: u32,
+    /// After a commit, verify the next sub-goal on the same visit before moving.
+    pub chain_verify: bool,
+    /// Cycles a non-terminal sub-goal may take before the loop moves on to the next
+    /// (0: no bound).
+    pub sub_goal_cycles: u32,
 }
 
 impl Default for AgentConfig {
@@ -71,12 +83,31 @@ impl Default for AgentConfig {
         AgentConfig {
             backbone: "navi-rules".into(),
             hops: 1,
+            graph: true,
             segment_max_steps: 40,
             target_row_fraction: 0.62,
             max_cycles: 40,
             refine: false,
+            through_steps: 6,
+            chain_verify: true,
+            sub_goal_cycles: 3,
         }
     }
+}
+
+/// Where the episode's actions went, by what the loop was doing.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Spend {
+    /// Turns of six-view scans.
+    pub scan: u32,
+    /// Turns to face the chosen view (and refinement views).
+    pub face: u32,
+    /// Actions of motion segments.
+    pub segment: u32,
+    /// Backtracking: turning around, replaying edges, rescans on the way back.
+    pub recovery: u32,
+    /// The terminal STOP.
+    pub stop: u32,
 }
 
 /// What happened in one episode, as the agent knows it (no metrics: those are the
@@ -98,6 +129,15 @@ pub struct EpisodeOutcome {
     /// How many times this episode was resumed from its committed cycles.
     #[serde(default)]
     pub resumed: u32,
+    #[serde(default)]
+    pub spend: Spend,
+    /// Bad backbone answers the loop fell back from (verify as uncertain, ranking
+    /// by perception).
+    #[serde(default)]
+    pub fallbacks: u32,
+    /// Non-terminal sub-goals advanced past after their cycle budget ran out.
+    #[serde(default)]
+    pub given_up: u32,
 }
 
 impl EpisodeOutcome {
@@ -330,7 +370,18 @@ async fn visit(
     services: &mut Services,
     graph: &mut AnchorGraph,
     scan: &v1::Scan,
+    on: bool,
 ) -> Result<(v1::AssociateResponse, v1::VisitDescriptor), AgentError> {
+    if !on {
+        // No anchor graph: every stop is a new place nobody compares.
+        return Ok((
+            v1::AssociateResponse {
+                decision: Some(v1::associate_response::Decision::NewPlace(v1::NewPlace {})),
+                evidence: vec![],
+            },
+            v1::VisitDescriptor::default(),
+        ));
+    }
     let built = services
         .place
         .build_visit(v1::BuildVisitRequest {
@@ -388,6 +439,8 @@ fn place_in_graph(
 struct Recording<'a> {
     inner: &'a mut dyn Body,
     actions: Vec<Action>,
+    /// Every action executed through this body (never reset).
+    count: u32,
 }
 
 impl Recording<'_> {
@@ -415,6 +468,7 @@ impl Body for Recording<'_> {
     }
     async fn act(&mut self, action: Action) -> Result<&v1::Image, BodyError> {
         self.actions.push(action);
+        self.count += 1;
         self.inner.act(action).await
     }
 }
@@ -674,17 +728,16 @@ async fn ground_scan(
     services: &mut Services,
     scan: &v1::Scan,
     log: &mut CycleLog,
-) -> Vec<crate::ground::Grounding> {
+) -> (Vec<crate::ground::Grounding>, Vec<v1::Mask>) {
     let Some(perception) = services.perception.as_mut() else {
-        return Vec::new();
+        return (Vec::new(), Vec::new());
     };
     let images: Vec<v1::Image> = scan.views.iter().filter_map(|v| v.image.clone()).collect();
     match perception.floor_mask(v1::FloorMaskRequest { images }).await {
         Ok(r) => {
             let p = crate::ground::GroundParams::default();
-            let g: Vec<_> = r
-                .into_inner()
-                .masks
+            let masks = r.into_inner().masks;
+            let g: Vec<_> = masks
                 .iter()
                 .map(|m| crate::ground::floor_point(m, &p))
                 .collect();
@@ -697,14 +750,90 @@ async fn ground_scan(
                 format!("{blocked} of {} blocked", g.len()),
                 "floor masks",
             );
-            g
+            (g, masks)
         }
         Err(e) => {
             tracing::warn!(error = %e, "floor grounding unavailable");
             log.decide("ground", "unavailable", e.message().to_string());
-            Vec::new()
+            (Vec::new(), Vec::new())
         }
     }
+}
+
+/// What a sub-goal heads for in its chosen view, as a detector phrase: a doorway for
+/// room changes, its visual query for things to reach; `None` for the rest.
+fn aim_phrase(g: &v1::SubGoal) -> Option<String> {
+    use v1::CompletionType as C;
+    match v1::CompletionType::try_from(g.completion).ok()? {
+        C::RoomEnter | C::RoomExit | C::PortalTraverse | C::PortalStop => Some("doorway".into()),
+        C::ObjectReach | C::ObjectStop if !g.visual_query.trim().is_empty() => {
+            Some(g.visual_query.clone())
+        }
+        _ => None,
+    }
+}
+
+/// Whether reaching the target means going through it (a doorway on the way).
+fn passes_through(g: &v1::SubGoal) -> bool {
+    use v1::CompletionType as C;
+    matches!(
+        v1::CompletionType::try_from(g.completion),
+        Ok(C::RoomEnter | C::RoomExit | C::PortalTraverse)
+    )
+}
+
+/// The floor point under the most prominent detection of `phrase` in `view`
+/// (score times the square root of its area), when perception sees it and the floor
+/// under it is open. Failures leave the caller's floor point in place.
+async fn aim_at(
+    services: &mut Services,
+    view: &v1::Image,
+    mask: &v1::Mask,
+    phrase: &str,
+) -> Option<(v1::Point2, f32)> {
+    let perception = services.perception.as_mut()?;
+    let r = perception
+        .detect(v1::DetectRequest {
+            images: vec![view.clone()],
+            phrases: vec![phrase.to_string()],
+            backend: String::new(),
+            min_score: 0.3,
+        })
+        .await
+        .ok()?
+        .into_inner();
+    let area = |b: &v1::BoxPx| {
+        ((b.x_max - b.x_min).max(0.0) * (b.y_max - b.y_min).max(0.0))
+            / (view.width.max(1) * view.height.max(1)) as f32
+    };
+    let best = r
+        .results
+        .first()?
+        .detections
+        .iter()
+        .filter_map(|d| d.r#box.as_ref().map(|b| (d.score * area(b).sqrt(), b)))
+        .max_by(|a, b| a.0.total_cmp(&b.0))?;
+    match crate::ground::point_under_box(mask, best.1, &crate::ground::GroundParams::default())? {
+        crate::ground::Grounding::Floor { x_px, y_px } => Some((v1::Point2 { x_px, y_px }, best.0)),
+        _ => None,
+    }
+}
+
+/// Steps straight on after arriving at a doorway, so that the stop is through it
+/// rather than on its threshold; a step that leaves the view unchanged (a wall)
+/// ends it. Returns the actions that moved the body.
+async fn step_through(body: &mut dyn Body, steps: u32) -> Result<Vec<Action>, AgentError> {
+    let mut motion = Motion::new(body.frame());
+    for _ in 0..steps {
+        if body.episode_over() {
+            break;
+        }
+        let img = body.act(Action::MoveForward).await?.clone();
+        if !motion.push(Action::MoveForward, &img) {
+            break;
+        }
+    }
+    Ok(motion.actions)
 }
 
 /// Longest branch kept for backtracking; older edges are forgotten.
@@ -755,18 +884,32 @@ fn rotation_steps(actions: &[Action]) -> i32 {
 /// reliable correspondence ends the recovery there. The return is accepted only on
 /// SAME with `from`; otherwise the stop is placed in the graph as what it is. Returns
 /// the anchor reached and its scan, or `None` when the action budget ran out.
-#[allow(clippy::too_many_arguments)]
+/// One edge to go back along: its start anchor, the motion and keyframes it
+/// recorded, the heading (turn steps from the base of the scan here) opposite its
+/// arrival, and whether MatchView may correct the return.
+struct Leg<'a> {
+    from: &'a AnchorId,
+    actions: &'a [Action],
+    keyframes: &'a [v1::Image],
+    behind: i32,
+    correct: bool,
+}
+
 #[tracing::instrument(name = "backtrack", skip_all)]
 async fn backtrack(
     body: &mut Recording<'_>,
     services: &mut Services,
     heading: &mut Heading,
     mem: &mut Memory,
-    from: &AnchorId,
-    actions: &[Action],
-    keyframes: &[v1::Image],
-    behind: i32,
+    leg: &Leg<'_>,
 ) -> Result<Option<(AnchorId, v1::Scan)>, AgentError> {
+    let Leg {
+        from,
+        actions,
+        keyframes,
+        behind,
+        correct,
+    } = *leg;
     turn(body, heading, behind).await?;
     replay_back(body, actions).await?;
     if body.episode_over() {
@@ -777,7 +920,7 @@ async fn backtrack(
     // heading and the scan's view 3 (180 deg) looks the way the edge set out.
     let toward_departure = scan_here.views.get(3).and_then(|v| v.image.clone());
     let matched = match toward_departure {
-        Some(current) if !keyframes.is_empty() => {
+        Some(current) if correct && !keyframes.is_empty() => {
             let reply = services
                 .place
                 .match_view(v1::MatchViewRequest {
@@ -837,7 +980,7 @@ async fn backtrack(
         }
         None => {}
     }
-    let (assoc, v) = visit(services, &mut mem.graph, &scan_here).await?;
+    let (assoc, v) = visit(services, &mut mem.graph, &scan_here, true).await?;
     let back_same = matches!(
         &assoc.decision,
         Some(v1::associate_response::Decision::Same(s)) if s.anchor_id == from.0
@@ -871,10 +1014,12 @@ pub async fn out_and_back(
     body: &mut dyn Body,
     services: &mut Services,
     forward: u32,
+    correct: bool,
 ) -> Result<OutAndBack, AgentError> {
     let mut body = Recording {
         inner: body,
         actions: Vec::new(),
+        count: 0,
     };
     let body = &mut body;
     let spec = body.spec();
@@ -887,10 +1032,10 @@ pub async fn out_and_back(
         log: CycleLog::default(),
     };
     let start_scan = scan(body, &mut heading).await?;
-    let (assoc, v) = visit(services, &mut mem.graph, &start_scan).await?;
+    let (assoc, v) = visit(services, &mut mem.graph, &start_scan, true).await?;
     let (start, _) = mem.place(&assoc, v, &start_scan);
     // Out along the view with the farthest free floor, as a segment would go.
-    let grounded = ground_scan(services, &start_scan, &mut mem.log).await;
+    let (grounded, _) = ground_scan(services, &start_scan, &mut mem.log).await;
     let view = grounded
         .iter()
         .enumerate()
@@ -917,22 +1062,18 @@ pub async fn out_and_back(
     let actions = motion.actions;
     keyframes.push(body.frame().clone());
     let far_scan = scan(body, &mut heading).await?;
-    let (assoc, v) = visit(services, &mut mem.graph, &far_scan).await?;
+    let (assoc, v) = visit(services, &mut mem.graph, &far_scan, true).await?;
     let (far, _) = mem.place(&assoc, v, &far_scan);
     mem.edge(&start, &far, actions.clone(), keyframes.clone());
     mem.log.decisions.clear();
-    let behind = heading.full() / 2;
-    let reached = backtrack(
-        body,
-        services,
-        &mut heading,
-        &mut mem,
-        &start,
-        &actions,
-        &keyframes,
-        behind,
-    )
-    .await?;
+    let leg = Leg {
+        from: &start,
+        actions: &actions,
+        keyframes: &keyframes,
+        behind: heading.full() / 2,
+        correct,
+    };
+    let reached = backtrack(body, services, &mut heading, &mut mem, &leg).await?;
     Ok(OutAndBack {
         confirmed: reached.is_some_and(|(a, _)| a == start),
         decisions: mem
@@ -942,6 +1083,84 @@ pub async fn out_and_back(
             .map(|d| (d.kind.clone(), d.outcome.clone(), d.rationale.clone()))
             .collect(),
     })
+}
+
+/// The perception ranking a failed RankViews falls back on: views with free floor
+/// ahead, the farthest-reaching first, then the rest in order.
+fn rank_by_floor(grounded: &[crate::ground::Grounding], views: usize) -> Vec<v1::RankedView> {
+    let reach = |i: usize| match grounded.get(i) {
+        Some(crate::ground::Grounding::Floor { y_px, .. }) => Some(*y_px),
+        _ => None,
+    };
+    let mut order: Vec<usize> = (0..views).collect();
+    order.sort_by(|a, b| match (reach(*a), reach(*b)) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => a.cmp(b),
+    });
+    order
+        .into_iter()
+        .enumerate()
+        .map(|(rank, i)| v1::RankedView {
+            view_index: i as u32,
+            score: 1.0 - rank as f32 / views.max(1) as f32,
+            reason: "fallback: ranked by free floor ahead (the backbone's ranking failed)".into(),
+        })
+        .collect()
+}
+
+/// Whether a reasoning failure is the backbone's answer being unusable (refused,
+/// truncated, unreadable, rejected upstream): retrying the same call cannot help,
+/// so the loop falls back instead of ending the episode.
+fn is_bad_answer(status: &tonic::Status) -> bool {
+    status.code() == tonic::Code::FailedPrecondition
+        && navi_service::error::detail_of(status).is_some_and(|d| d.code.starts_with("vlm_"))
+}
+
+/// VerifyProgress on a visit. A bad answer is UNCERTAIN for this cycle (recorded as
+/// a fallback decision), never the end of the episode.
+#[allow(clippy::too_many_arguments)]
+async fn verify_here(
+    services: &mut Services,
+    cfg: &AgentConfig,
+    sub_goal: &v1::SubGoal,
+    kind: v1::AssociationKind,
+    scan: &v1::Scan,
+    history: &[String],
+    log: &mut CycleLog,
+    out: &mut EpisodeOutcome,
+) -> Result<(navi_domain::Verdict, String), AgentError> {
+    let reply = services
+        .reasoning
+        .verify_progress(v1::VerifyProgressRequest {
+            backbone: cfg.backbone.clone(),
+            sub_goal: Some(sub_goal.clone()),
+            association: kind as i32,
+            visit: Some(scan.clone()),
+            semantics: None,
+            history: history.to_vec(),
+        })
+        .await;
+    match reply {
+        Ok(r) => {
+            let r = r.into_inner();
+            log.call(out, "verify", &r.call);
+            let v = navi_proto::verdict_from_wire(r.verdict)
+                .map_err(|e| AgentError::Protocol(e.to_string()))?;
+            Ok((v, r.rationale))
+        }
+        Err(status) if is_bad_answer(&status) => {
+            out.fallbacks += 1;
+            let why = format!("verify failed ({}): uncertain", status.message());
+            log.decide("fallback", "verify uncertain", why.clone());
+            Ok((navi_domain::Verdict::Uncertain, why))
+        }
+        Err(status) => Err(AgentError::Rpc {
+            service: "reasoning",
+            status,
+        }),
+    }
 }
 
 /// Runs the loop until the terminal sub-goal commits (STOP) or the body's action
@@ -1020,6 +1239,7 @@ pub async fn run_episode_with(
     let mut body = Recording {
         inner: body,
         actions: Vec::new(),
+        count: 0,
     };
     let body = &mut body;
     let spec = body.spec();
@@ -1037,17 +1257,33 @@ pub async fn run_episode_with(
             log: CycleLog::default(),
         };
         out = EpisodeOutcome::default();
-        let dec = services
-            .reasoning
-            .decompose(v1::DecomposeRequest {
-                backbone: cfg.backbone.clone(),
-                instruction: body.instruction().to_string(),
-            })
-            .await
-            .map_err(rpc("reasoning"))?
-            .into_inner();
+        let request = v1::DecomposeRequest {
+            backbone: cfg.backbone.clone(),
+            instruction: body.instruction().to_string(),
+        };
+        // A bad answer is asked once more (a sampled model may answer otherwise);
+        // a second one ends the episode with its cause.
+        let dec = match services.reasoning.decompose(request.clone()).await {
+            Err(status) if is_bad_answer(&status) => {
+                out.fallbacks += 1;
+                mem.log
+                    .decide("fallback", "decompose again", status.message().to_string());
+                services.reasoning.decompose(request).await
+            }
+            other => other,
+        }
+        .map_err(rpc("reasoning"))?
+        .into_inner();
         mem.log.call(&mut out, "decompose", &dec.call);
-        sub_goals = dec.sub_goals;
+        let folded;
+        (sub_goals, folded) = crate::plan::fold_turns(dec.sub_goals);
+        if folded > 0 {
+            mem.log.decide(
+                "plan",
+                format!("{folded} turns folded"),
+                "a bare turn steers the next sub-goal's selection",
+            );
+        }
         mem.log.extras.sub_goals = sub_goals
             .iter()
             .map(|g| SubGoalRecord {
@@ -1071,7 +1307,8 @@ pub async fn run_episode_with(
         }
         let t = Instant::now();
         current_scan = scan(body, &mut heading).await?;
-        let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+        out.spend.scan += body.count;
+        let (assoc, v) = visit(services, &mut mem.graph, &current_scan, cfg.graph).await?;
         (here, _) = mem.place(&assoc, v, &current_scan);
         mem.log.time("anchor", t, 0);
         g = 0usize;
@@ -1110,11 +1347,29 @@ pub async fn run_episode_with(
         // The replay leaves the body where the last committed cycle left it, but the
         // heading bookkeeping restarts: a fresh scan re-anchors both.
         body.take();
+        let c0 = body.count;
         current_scan = scan(body, &mut heading).await?;
+        out.spend.scan += body.count - c0;
     }
+    let mut goal_cycles = 0u32;
     while g < sub_goals.len() && !body.episode_over() && out.cycles < cfg.max_cycles {
         out.cycles += 1;
         cycle += 1;
+        goal_cycles += 1;
+        if goal_cycles > cfg.sub_goal_cycles && !sub_goals[g].terminal && cfg.sub_goal_cycles > 0 {
+            // A waypoint the verifier never confirms would hold the whole budget: move
+            // on to the next sub-goal from here (the terminal one is never skipped).
+            mem.log.decide(
+                "advance",
+                format!("sub-goal {} given up", sub_goals[g].index),
+                format!("{} cycles without a commit", cfg.sub_goal_cycles),
+            );
+            out.given_up += 1;
+            g += 1;
+            goal_cycles = 1;
+            hops_used = 0;
+            branch.clear();
+        }
         let sub_goal = &sub_goals[g];
         tracing::info!(cycle, sub_goal = g, "cycle");
         // SelectTarget over this stop's scan, excluding directions rejected here.
@@ -1127,7 +1382,8 @@ pub async fn run_episode_with(
                 .decide("select", "reset", "every view was rejected here");
             excluded.clear();
         }
-        let ranked = services
+        let (grounded, masks) = ground_scan(services, &current_scan, &mut mem.log).await;
+        let ranked = match services
             .reasoning
             .rank_views(v1::RankViewsRequest {
                 backbone: cfg.backbone.clone(),
@@ -1137,10 +1393,31 @@ pub async fn run_episode_with(
                 excluded_views: excluded.clone(),
             })
             .await
-            .map_err(rpc("reasoning"))?
-            .into_inner();
-        mem.log.call(&mut out, "rank_views", &ranked.call);
-        let grounded = ground_scan(services, &current_scan, &mut mem.log).await;
+        {
+            Ok(r) => {
+                let r = r.into_inner();
+                mem.log.call(&mut out, "rank_views", &r.call);
+                r.ranked
+            }
+            Err(status) if is_bad_answer(&status) => {
+                out.fallbacks += 1;
+                mem.log.decide(
+                    "fallback",
+                    "rank by floor",
+                    format!(
+                        "rank_views failed ({}): views ranked by free floor",
+                        status.message()
+                    ),
+                );
+                rank_by_floor(&grounded, current_scan.views.len())
+            }
+            Err(status) => {
+                return Err(AgentError::Rpc {
+                    service: "reasoning",
+                    status,
+                });
+            }
+        };
         let open = |v: u32| {
             !matches!(
                 grounded.get(v as usize),
@@ -1151,24 +1428,43 @@ pub async fn run_episode_with(
         // The best-ranked view with free floor ahead; when every one is blocked, the
         // best-ranked view anyway (local navigation turns away from walls).
         let pick = ranked
-            .ranked
             .iter()
             .filter(allowed)
             .find(|r| open(r.view_index))
-            .or_else(|| ranked.ranked.iter().find(allowed));
+            .or_else(|| ranked.iter().find(allowed));
         let view = pick.map(|r| r.view_index).unwrap_or(0);
-        let floor_target = match grounded.get(view as usize) {
+        let mut floor_target = match grounded.get(view as usize) {
             Some(crate::ground::Grounding::Floor { x_px, y_px }) => Some(v1::Point2 {
                 x_px: *x_px,
                 y_px: *y_px,
             }),
             _ => None,
         };
+        // Head for the doorway or the thing itself when perception sees it there.
+        let mut aimed = false;
+        if let (Some(phrase), Some(img), Some(mask)) = (
+            aim_phrase(sub_goal),
+            current_scan
+                .views
+                .get(view as usize)
+                .and_then(|v| v.image.as_ref()),
+            masks.get(view as usize),
+        ) && let Some((p, strength)) = aim_at(services, img, mask, &phrase).await
+        {
+            mem.log.decide(
+                "aim",
+                format!("{phrase} at ({:.0}, {:.0})", p.x_px, p.y_px),
+                format!("detected, strength {strength:.2}"),
+            );
+            floor_target = Some(p);
+            aimed = true;
+        }
         mem.log.decide(
             "select",
             format!("view {view}"),
             pick.map(|r| r.reason.clone()).unwrap_or_default(),
         );
+        let c0 = body.count;
         let point = if cfg.refine {
             refine_target(
                 body,
@@ -1185,14 +1481,27 @@ pub async fn run_episode_with(
             turn(body, &mut heading, view as i32 * steps_per_view).await?;
             floor_target
         };
+        out.spend.face += body.count - c0;
         mem.log.time("select", t, 0);
         if body.episode_over() {
             break;
         }
         // ExecuteLocal
         let t = Instant::now();
-        let (arrived, actions, moved, keyframes, how) =
+        let c0 = body.count;
+        let (arrived, actions, mut moved, mut keyframes, how) =
             execute_local(services, body, cfg, point).await?;
+        if arrived && aimed && passes_through(sub_goal) && cfg.through_steps > 0 {
+            let through = step_through(body, cfg.through_steps).await?;
+            mem.log.decide(
+                "through",
+                format!("{} steps", through.len()),
+                "on through the doorway",
+            );
+            moved.extend(through);
+            keyframes.push(body.frame().clone());
+        }
+        out.spend.segment += body.count - c0;
         mem.log.time("execute", t, actions.len());
         if arrived {
             out.arrivals += 1;
@@ -1211,8 +1520,10 @@ pub async fn run_episode_with(
             out.decisions.push(line);
             if !moved.is_empty() {
                 let t = Instant::now();
+                let c0 = body.count;
                 current_scan = scan(body, &mut heading).await?;
-                let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+                out.spend.scan += body.count - c0;
+                let (assoc, v) = visit(services, &mut mem.graph, &current_scan, cfg.graph).await?;
                 let (to, _) = mem.place(&assoc, v, &current_scan);
                 mem.edge(&here, &to, moved, keyframes);
                 push_branch(&mut branch, mem.graph.edges.len() - 1, view);
@@ -1229,8 +1540,10 @@ pub async fn run_episode_with(
         // BuildVisit + Associate on the next stop's scan (reused for the next target).
         let from = here.clone();
         let t = Instant::now();
+        let c0 = body.count;
         current_scan = scan(body, &mut heading).await?;
-        let (assoc, v) = visit(services, &mut mem.graph, &current_scan).await?;
+        out.spend.scan += body.count - c0;
+        let (assoc, v) = visit(services, &mut mem.graph, &current_scan, cfg.graph).await?;
         let (to, kind) = mem.place(&assoc, v, &current_scan);
         mem.log
             .decide("associate", format!("{kind:?}"), to.0.clone());
@@ -1240,33 +1553,25 @@ pub async fn run_episode_with(
         mem.log.time("anchor", t, 0);
         let t = Instant::now();
         // VerifyProgress
-        let verdict = services
-            .reasoning
-            .verify_progress(v1::VerifyProgressRequest {
-                backbone: cfg.backbone.clone(),
-                sub_goal: Some(sub_goal.clone()),
-                association: kind as i32,
-                visit: Some(current_scan.clone()),
-                semantics: None,
-                history: history.clone(),
-            })
-            .await
-            .map_err(rpc("reasoning"))?
-            .into_inner();
-        mem.log.call(&mut out, "verify", &verdict.call);
+        let (v, rationale) = verify_here(
+            services,
+            cfg,
+            sub_goal,
+            kind,
+            &current_scan,
+            &history,
+            &mut mem.log,
+            &mut out,
+        )
+        .await?;
         mem.log.time("verify", t, 0);
-        let v = navi_proto::verdict_from_wire(verdict.verdict)
-            .map_err(|e| AgentError::Protocol(e.to_string()))?;
         let line = format!(
             "sub-goal {} view {view} {how} -> {:?} {v:?}: {}",
-            sub_goal.index, kind, verdict.rationale
+            sub_goal.index, kind, rationale
         );
         tracing::debug!(decision = %line, "cycle");
-        mem.log.decide(
-            "verify",
-            format!("{v:?}").to_lowercase(),
-            verdict.rationale.clone(),
-        );
+        mem.log
+            .decide("verify", format!("{v:?}").to_lowercase(), rationale.clone());
         out.decisions.push(line.clone());
         history.push(line);
         if history.len() > 8 {
@@ -1279,13 +1584,50 @@ pub async fn run_episode_with(
                 hops_used = 0;
                 branch.clear();
                 if sub_goal.terminal {
-                    body.act(Action::Stop).await?;
-                    out.stop_called = true;
-                    mem.log
-                        .decide("stop", "stop", "the terminal sub-goal committed");
                     stop = true;
                 } else {
                     g += 1;
+                    goal_cycles = 0;
+                    // The stop that completed one sub-goal may complete the next (out
+                    // of the kitchen is into the hallway): check it on the same visit
+                    // before spending actions on it.
+                    while g < sub_goals.len() && cfg.chain_verify {
+                        let next = &sub_goals[g];
+                        let (nv, why) = verify_here(
+                            services,
+                            cfg,
+                            next,
+                            kind,
+                            &current_scan,
+                            &history,
+                            &mut mem.log,
+                            &mut out,
+                        )
+                        .await?;
+                        mem.log.decide(
+                            "verify",
+                            format!("{nv:?}").to_lowercase(),
+                            format!("on arrival for sub-goal {}: {why}", next.index),
+                        );
+                        if nv != navi_domain::Verdict::Commit {
+                            break;
+                        }
+                        out.committed += 1;
+                        let line = format!("sub-goal {} here too -> Commit: {why}", next.index);
+                        out.decisions.push(line);
+                        if next.terminal {
+                            stop = true;
+                            break;
+                        }
+                        g += 1;
+                    }
+                }
+                if stop {
+                    body.act(Action::Stop).await?;
+                    out.spend.stop += 1;
+                    out.stop_called = true;
+                    mem.log
+                        .decide("stop", "stop", "the terminal sub-goal committed");
                 }
             }
             navi_domain::Verdict::Intermediate => {}
@@ -1296,10 +1638,11 @@ pub async fn run_episode_with(
                     hops_used += 1;
                     mem.log
                         .decide("explore", format!("hop {hops_used}"), "within the budget");
-                } else if cfg.hops > 0 {
+                } else if cfg.hops > 0 && cfg.graph {
                     out.backtracks += 1;
                     let t = Instant::now();
                     let before = body.actions.len();
+                    let c0 = body.count;
                     // Back along the branch, newest edge first, as long as every
                     // return is confirmed; each start's direction is rejected there.
                     // The first edge back starts from the scan just taken on arrival;
@@ -1316,17 +1659,15 @@ pub async fn run_episode_with(
                             edge.keyframes.clone(),
                         );
                         mem.graph.reject(&parent, sub_goal.index, start_view);
-                        let Some((to, scan)) = backtrack(
-                            body,
-                            services,
-                            &mut heading,
-                            &mut mem,
-                            &parent,
-                            &acts,
-                            &kfs,
+                        let leg = Leg {
+                            from: &parent,
+                            actions: &acts,
+                            keyframes: &kfs,
                             behind,
-                        )
-                        .await?
+                            correct: true,
+                        };
+                        let Some((to, scan)) =
+                            backtrack(body, services, &mut heading, &mut mem, &leg).await?
                         else {
                             break;
                         };
@@ -1341,6 +1682,7 @@ pub async fn run_episode_with(
                     branch.clear();
                     hops_used = 0;
                     mem.log.time("backtrack", t, body.actions.len() - before);
+                    out.spend.recovery += body.count - c0;
                 }
             }
         }

@@ -121,6 +121,37 @@ pub fn floor_point(mask: &v1::Mask, p: &GroundParams) -> Grounding {
     }
 }
 
+/// Where on the floor to head for a detected thing: under the middle of its box,
+/// where it meets the floor (or the farthest free floor below it, when something
+/// stands in between), kept inside the rows a segment can track. `None` when the
+/// floor under the box does not reach out from the body (a wall or furniture close
+/// ahead in those columns): the caller falls back on [`floor_point`].
+pub fn point_under_box(mask: &v1::Mask, box_px: &v1::BoxPx, p: &GroundParams) -> Option<Grounding> {
+    let (w, h) = (mask.width, mask.height);
+    if w == 0 || h == 0 || mask.bits.len() != (w as usize * h as usize).div_ceil(8) {
+        return None;
+    }
+    let band = ((w as f32 * p.band_half_frac).round() as i64).max(1);
+    let cx = ((box_px.x_min + box_px.x_max) / 2.0).round() as i64;
+    let x = cx.clamp(band, i64::from(w) - 1 - band);
+    let reach = ((x - band)..=(x + band))
+        .map(|c| free_top(mask, c as u32))
+        .max()
+        .unwrap_or(h);
+    let hf = h as f32;
+    if reach as f32 >= hf * p.blocked_row_frac {
+        return None;
+    }
+    // Not beyond where the free floor ends, nor above the thing's own foot.
+    let y = (reach as f32 + p.inset_px)
+        .max(box_px.y_max)
+        .clamp(hf * p.min_row_frac, hf * p.max_row_frac);
+    Some(Grounding::Floor {
+        x_px: x as f32,
+        y_px: y,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -199,5 +230,41 @@ mod tests {
             Grounding::Floor { y_px, .. } => assert!(y_px >= 224.0 * 0.56, "{y_px}"),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn a_detected_door_is_approached_under_its_middle() {
+        // Open floor everywhere ahead; a door on the right whose foot is at row 140.
+        let m = mask(224, 224, |_, y| y >= 110);
+        let door = v1::BoxPx {
+            x_min: 160.0,
+            y_min: 60.0,
+            x_max: 200.0,
+            y_max: 140.0,
+        };
+        match point_under_box(&m, &door, &GroundParams::default()) {
+            Some(Grounding::Floor { x_px, y_px }) => {
+                assert_eq!(x_px, 180.0);
+                assert_eq!(y_px, 140.0, "at the door's foot");
+            }
+            other => panic!("{other:?}"),
+        }
+        // A door at the left edge is approached from inside the image.
+        let left = v1::BoxPx {
+            x_min: 0.0,
+            y_min: 60.0,
+            x_max: 10.0,
+            y_max: 140.0,
+        };
+        match point_under_box(&m, &left, &GroundParams::default()) {
+            Some(Grounding::Floor { x_px, .. }) => assert!(x_px >= 13.0, "{x_px}"),
+            other => panic!("{other:?}"),
+        }
+        // Under a box with a wall close ahead there is nowhere to go.
+        let walled = mask(224, 224, |x, y| y >= 210 || (x < 100 && y >= 110));
+        assert_eq!(
+            point_under_box(&walled, &door, &GroundParams::default()),
+            None
+        );
     }
 }

@@ -13,9 +13,11 @@ pub mod graph;
 pub mod ground;
 pub mod jpeg;
 pub mod metrics;
+pub mod plan;
 pub mod record;
 pub mod report;
 pub mod runner;
+pub mod stats;
 pub mod sweep;
 
 pub use agent::{AgentConfig, AgentError, EpisodeOutcome, Services, run_episode, run_episode_with};

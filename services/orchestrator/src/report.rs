@@ -14,8 +14,9 @@ pub struct SweepReport {
     pub episodes: Vec<EpisodeRow>,
 }
 
-/// Means over the scored episodes (no error) of one backbone x configuration; SR,
-/// OSR and SPL as fractions.
+/// Means over every episode of one backbone x configuration, an errored one counting
+/// as a failure (S = 0, SPL = 0; NE its start distance where the evaluator knew
+/// it); SR, OSR and SPL as fractions, each with its 95 % interval.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct TableRow {
     pub backbone: String,
@@ -26,6 +27,12 @@ pub struct TableRow {
     pub osr: f64,
     pub ne_m: f64,
     pub spl: f64,
+    pub sr_ci: crate::stats::Interval,
+    pub osr_ci: crate::stats::Interval,
+    pub ne_ci: crate::stats::Interval,
+    pub spl_ci: crate::stats::Interval,
+    /// Failed episodes by where they were lost, every category in ladder order.
+    pub failures: Vec<(crate::stats::Failure, usize)>,
     pub ndtw: f64,
     pub mean_actions: f64,
     pub vlm_calls: u64,
@@ -117,6 +124,67 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { 0.0 } else { sum / n as f64 }
 }
 
+/// An errored episode never counts as a success.
+fn scored_success(r: &ResultRow) -> bool {
+    r.metrics.success && r.metrics.error.is_none()
+}
+
+fn spl_of(r: &ResultRow) -> f64 {
+    if r.metrics.error.is_some() {
+        0.0
+    } else {
+        r.metrics.spl
+    }
+}
+
+/// The evaluator-side facts the runner stored beside the loop's outcome.
+fn evaluation_of(r: &ResultRow) -> Option<&serde_json::Value> {
+    r.metrics.outcome.get("evaluation")
+}
+
+/// NE, or for an errored episode its start distance (when the evaluator knew it).
+fn ne_of(r: &ResultRow) -> f64 {
+    let start = evaluation_of(r)
+        .and_then(|e| e.get("start_distance_m"))
+        .and_then(|v| v.as_f64())
+        .filter(|d| *d > 0.0);
+    match (&r.metrics.error, start) {
+        (Some(_), Some(d)) => d,
+        _ => r.metrics.ne_m,
+    }
+}
+
+/// The failure category the runner recorded; rows written before it existed are
+/// classified from what the row holds (never as a success when errored).
+pub fn failure_of(r: &ResultRow) -> Option<crate::stats::Failure> {
+    if r.metrics.error.is_some() {
+        return Some(crate::stats::Failure::Error);
+    }
+    match evaluation_of(r).and_then(|e| e.get("failure")) {
+        Some(serde_json::Value::String(f)) => crate::stats::Failure::parse(f),
+        Some(_) => None,
+        None => {
+            let stop = r
+                .metrics
+                .outcome
+                .get("stop_called")
+                .and_then(|v| v.as_bool())
+                .unwrap_or(false);
+            crate::stats::classify(&crate::stats::Scored {
+                errored: false,
+                success: r.metrics.success,
+                oracle_success: r.metrics.oracle_success,
+                stop_called: stop,
+                path_length_m: r.metrics.path_length_m,
+                start_distance_m: 0.0,
+                success_radius_m: 0.0,
+                actions: r.metrics.actions,
+                max_actions: 0,
+            })
+        }
+    }
+}
+
 /// The report from rows already read (pure; groups in order of first appearance).
 pub fn assemble(
     sweep: Sweep,
@@ -149,16 +217,30 @@ pub fn assemble(
             .filter(|c| &c.backbone == backbone && &c.config_label == configuration)
             .collect();
         let recorded = !group_calls.is_empty();
-        let m = |f: fn(&ResultRow) -> f64| mean(ok.iter().map(|r| f(r)));
+        let m = |f: fn(&ResultRow) -> f64| mean(all.iter().map(|r| f(r)));
+        use crate::stats::{bootstrap_mean, wilson};
+        let wins = all.iter().filter(|r| scored_success(r)).count();
+        let near = all.iter().filter(|r| r.metrics.oracle_success).count();
+        let ne: Vec<f64> = all
+            .iter()
+            .map(|r| ne_of(r))
+            .filter(|x| x.is_finite())
+            .collect();
+        let spl: Vec<f64> = all.iter().map(|r| spl_of(r)).collect();
         table.push(TableRow {
             backbone: backbone.clone(),
             configuration: configuration.clone(),
             episodes: all.len(),
             errors: all.len() - ok.len(),
-            sr: m(|r| f64::from(u8::from(r.metrics.success))),
-            osr: m(|r| f64::from(u8::from(r.metrics.oracle_success))),
-            ne_m: mean(ok.iter().map(|r| r.metrics.ne_m).filter(|x| x.is_finite())),
-            spl: m(|r| r.metrics.spl),
+            sr: wilson(wins, all.len()).value,
+            osr: wilson(near, all.len()).value,
+            ne_m: bootstrap_mean(&ne).value,
+            spl: bootstrap_mean(&spl).value,
+            sr_ci: wilson(wins, all.len()),
+            osr_ci: wilson(near, all.len()),
+            ne_ci: bootstrap_mean(&ne),
+            spl_ci: bootstrap_mean(&spl),
+            failures: crate::stats::breakdown(all.iter().map(|r| failure_of(r))),
             ndtw: m(|r| r.metrics.ndtw),
             mean_actions: m(|r| f64::from(r.metrics.actions)),
             vlm_calls: if recorded {
@@ -358,7 +440,12 @@ mod tests {
             (h0.configuration.as_str(), h0.episodes, h0.errors),
             ("hops=0", 3, 1)
         );
-        assert_eq!((h0.sr, h0.ne_m, h0.spl), (0.5, 3.0, 0.4));
+        // The errored episode counts as a failure in SR and SPL (1 of 3, 0.8 / 3); its
+        // NE is unknown (no start distance stored), so NE is over the other two.
+        assert!((h0.sr - 1.0 / 3.0).abs() < 1e-12, "{}", h0.sr);
+        assert!((h0.spl - 0.8 / 3.0).abs() < 1e-12, "{}", h0.spl);
+        assert_eq!(h0.ne_m, 3.0);
+        assert!(h0.failures.contains(&(crate::stats::Failure::Error, 1)));
         assert!(!h0.calls_recorded);
         assert_eq!(h0.vlm_calls, 21, "from the loop's own counts");
         let h1 = &r.table[1];

@@ -2,7 +2,7 @@
 //! then asks the Evaluator how it went. The loop itself never sees the Evaluator.
 
 use crate::agent::{AgentConfig, EpisodeOutcome, Services};
-use crate::body::EnvironmentBody;
+use crate::body::{Body as _, EnvironmentBody};
 use navi_proto::v1;
 use navi_proto::v1::environment_client::EnvironmentClient;
 use navi_proto::v1::evaluator_client::EvaluatorClient;
@@ -23,9 +23,54 @@ pub struct EpisodeResult {
     pub wall_time_s: f64,
     pub outcome: EpisodeOutcome,
     pub error: Option<String>,
+    /// Evaluator-side: whether the body called STOP, the start's geodesic distance,
+    /// the success radius and the action budget (for the failure category).
+    #[serde(default)]
+    pub stop_called: bool,
+    #[serde(default)]
+    pub start_distance_m: f64,
+    #[serde(default)]
+    pub success_radius_m: f64,
+    #[serde(default)]
+    pub max_actions: u32,
+    /// Where the episode was lost (`None`: it succeeded).
+    #[serde(default)]
+    pub failure: Option<crate::stats::Failure>,
 }
 
-/// Aggregate figures (SR/OSR/SPL as fractions).
+impl EpisodeResult {
+    /// The evaluator-side facts the failure ladder reads.
+    pub fn scored(&self) -> crate::stats::Scored {
+        crate::stats::Scored {
+            errored: self.error.is_some(),
+            success: self.success,
+            oracle_success: self.oracle_success,
+            stop_called: self.stop_called,
+            path_length_m: self.path_length_m,
+            start_distance_m: self.start_distance_m,
+            success_radius_m: self.success_radius_m,
+            actions: self.actions,
+            max_actions: self.max_actions,
+        }
+    }
+
+    /// An errored episode is a failed one in every mean: no success, SPL 0, NE its
+    /// start distance (when the evaluator knows it).
+    fn settle(&mut self) {
+        if self.error.is_some() {
+            self.success = false;
+            self.spl = 0.0;
+            self.ndtw = 0.0;
+            if self.start_distance_m > 0.0 {
+                self.ne_m = self.start_distance_m;
+            }
+        }
+        self.failure = crate::stats::classify(&self.scored());
+    }
+}
+
+/// Aggregate figures (SR/OSR/SPL as fractions) over every episode: an errored one
+/// counts as a failure (S = 0, SPL = 0, NE = its start distance).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary {
     pub episodes: usize,
@@ -38,30 +83,44 @@ pub struct Summary {
     pub mean_actions: f64,
     pub vlm_calls: u32,
     pub cost_usd: f64,
+    /// 95 % intervals: Wilson for SR and OSR, bootstrap over episodes for NE and SPL.
+    pub sr_ci: crate::stats::Interval,
+    pub osr_ci: crate::stats::Interval,
+    pub ne_ci: crate::stats::Interval,
+    pub spl_ci: crate::stats::Interval,
+    /// Failed episodes by where they were lost (every category, in ladder order).
+    pub failures: Vec<(crate::stats::Failure, usize)>,
 }
 
 pub fn summarise(results: &[EpisodeResult]) -> Summary {
-    let ok: Vec<&EpisodeResult> = results.iter().filter(|r| r.error.is_none()).collect();
-    let n = ok.len() as f64;
-    // An empty sum of f64 is -0.0; with no scored episode every mean is 0.
-    let mean = |f: &dyn Fn(&EpisodeResult) -> f64| {
-        if ok.is_empty() {
-            0.0
-        } else {
-            ok.iter().map(|r| f(r)).sum::<f64>() / n
-        }
-    };
+    use crate::stats::{bootstrap_mean, breakdown, wilson};
+    let n = results.len();
+    let col = |f: &dyn Fn(&EpisodeResult) -> f64| -> Vec<f64> { results.iter().map(f).collect() };
+    let successes = results.iter().filter(|r| r.success).count();
+    let oracle = results.iter().filter(|r| r.oracle_success).count();
+    // NE is unknown only for an episode the evaluator never scored (reset failed).
+    let ne: Vec<f64> = col(&|r| r.ne_m)
+        .into_iter()
+        .filter(|x| x.is_finite())
+        .collect();
+    let spl = col(&|r| r.spl);
+    let mean = |xs: &[f64]| bootstrap_mean(xs).value;
     Summary {
-        episodes: results.len(),
-        errors: results.len() - ok.len(),
-        sr: mean(&|r| f64::from(u8::from(r.success))),
-        osr: mean(&|r| f64::from(u8::from(r.oracle_success))),
-        ne: mean(&|r| r.ne_m),
-        spl: mean(&|r| r.spl),
-        ndtw: mean(&|r| r.ndtw),
-        mean_actions: mean(&|r| f64::from(r.actions)),
-        vlm_calls: ok.iter().map(|r| r.outcome.vlm_calls).sum(),
-        cost_usd: ok.iter().map(|r| r.outcome.cost_usd).sum(),
+        episodes: n,
+        errors: results.iter().filter(|r| r.error.is_some()).count(),
+        sr: wilson(successes, n).value,
+        osr: wilson(oracle, n).value,
+        ne: mean(&ne),
+        spl: mean(&spl),
+        ndtw: mean(&col(&|r| r.ndtw)),
+        mean_actions: mean(&col(&|r| f64::from(r.actions))),
+        vlm_calls: results.iter().map(|r| r.outcome.vlm_calls).sum(),
+        cost_usd: results.iter().map(|r| r.outcome.cost_usd).sum(),
+        sr_ci: wilson(successes, n),
+        osr_ci: wilson(oracle, n),
+        ne_ci: bootstrap_mean(&ne),
+        spl_ci: bootstrap_mean(&spl),
+        failures: breakdown(results.iter().map(|r| r.failure)),
     }
 }
 
@@ -127,11 +186,20 @@ pub async fn run_one_recorded(
         wall_time_s: 0.0,
         outcome: EpisodeOutcome::default(),
         error: None,
+        stop_called: false,
+        start_distance_m: 0.0,
+        success_radius_m: 0.0,
+        max_actions: 0,
+        failure: None,
     };
     let (mut body, session) = match EnvironmentBody::reset(env.clone(), split, episode_id).await {
-        Ok(b) => b,
+        Ok(b) => {
+            result.max_actions = b.0.spec().max_actions;
+            b
+        }
         Err(e) => {
             result.error = Some(e.to_string());
+            result.settle();
             crate::metrics::finished("error", started.elapsed().as_secs_f64());
             return RecordedEpisode {
                 result,
@@ -145,6 +213,7 @@ pub async fn run_one_recorded(
         Err(e) => result.error = Some(e.to_string()),
     }
     score(&mut eval, &session, &mut result).await;
+    result.settle();
     let trajectory = match eval
         .trajectory(v1::TrajectoryRequest {
             session_id: session.clone(),
@@ -193,6 +262,9 @@ async fn score(eval: &mut EvaluatorClient<Channel>, session: &str, result: &mut 
             result.ndtw = m.ndtw;
             result.path_length_m = m.path_length_m;
             result.actions = m.steps;
+            result.stop_called = m.stop_called;
+            result.start_distance_m = m.geodesic_start_to_goal_m;
+            result.success_radius_m = m.success_radius_m;
         }
         Err(e) => result.error = Some(format!("evaluator: {e}")),
     }
@@ -229,4 +301,52 @@ pub async fn run_many(
         .buffered(concurrency.max(1))
         .collect()
         .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(id: &str, success: bool, error: Option<&str>) -> EpisodeResult {
+        EpisodeResult {
+            episode_id: id.into(),
+            success,
+            oracle_success: success,
+            ne_m: if success { 1.0 } else { 5.0 },
+            spl: if success { 0.8 } else { 0.0 },
+            ndtw: 0.5,
+            path_length_m: 6.0,
+            actions: 300,
+            wall_time_s: 1.0,
+            outcome: EpisodeOutcome::default(),
+            error: error.map(str::to_string),
+            stop_called: success,
+            start_distance_m: 9.0,
+            success_radius_m: 3.0,
+            max_actions: 500,
+            failure: None,
+        }
+    }
+
+    #[test]
+    fn an_errored_episode_is_a_failure_in_every_mean() {
+        let mut rs = vec![
+            result("0", true, None),
+            // The loop failed after a success-looking stop: it counts as a failure,
+            // with SPL 0 and its start distance as NE.
+            result("1", true, Some("reasoning: unavailable")),
+        ];
+        for r in &mut rs {
+            r.settle();
+        }
+        assert_eq!(rs[1].failure, Some(crate::stats::Failure::Error));
+        assert_eq!((rs[1].success, rs[1].spl, rs[1].ne_m), (false, 0.0, 9.0));
+        let s = summarise(&rs);
+        assert_eq!((s.episodes, s.errors), (2, 1));
+        assert_eq!(s.sr, 0.5);
+        assert!((s.spl - 0.4).abs() < 1e-12);
+        assert!((s.ne - 5.0).abs() < 1e-12);
+        assert!(s.sr_ci.lo < 0.5 && s.sr_ci.hi > 0.5);
+        assert!(s.failures.contains(&(crate::stats::Failure::Error, 1)));
+    }
 }

@@ -51,6 +51,15 @@ impl Configuration {
         }
     }
 
+    /// The paper's "w/o anchor graph and recovery" row: `hops=none` (no visits, no
+    /// association, no backtracking).
+    pub fn no_graph() -> Configuration {
+        Configuration {
+            label: "hops=none".into(),
+            params: serde_json::json!({ "hops": 0, "graph": false }),
+        }
+    }
+
     /// Sets one more loop parameter (and names it in the label).
     pub fn with(mut self, key: &str, value: serde_json::Value) -> Configuration {
         self.label = format!("{},{key}={value}", self.label);
@@ -339,7 +348,23 @@ pub fn metrics_of(r: &EpisodeResult) -> EpisodeMetrics {
         wall_time_s: r.wall_time_s,
         vlm_calls: r.outcome.vlm_calls,
         cost_usd: r.outcome.cost_usd,
-        outcome: serde_json::to_value(&r.outcome).unwrap_or(serde_json::Value::Null),
+        outcome: {
+            let mut o = serde_json::to_value(&r.outcome).unwrap_or(serde_json::Value::Null);
+            // Evaluator-side facts ride beside the loop's account, for the report's
+            // failure ladder; nothing on the agent side reads results.
+            if let Some(map) = o.as_object_mut() {
+                map.insert(
+                    "evaluation".into(),
+                    serde_json::json!({
+                        "failure": r.failure.map(|f| f.name()),
+                        "start_distance_m": r.start_distance_m,
+                        "stop_called": r.stop_called,
+                        "max_actions": r.max_actions,
+                    }),
+                );
+            }
+            o
+        },
         error: r.error.clone(),
     }
 }

@@ -29,5 +29,5 @@ pub use config::PerceptionConfig;
 pub use error::PerceptionError;
 pub use evaluation::{bench, evaluate};
 pub use mask::Mask;
-pub use navi_seg::{ModelCard, NaviSeg, NaviSegOptions};
-pub use service::{Perception, PerceptionService, run, serve_service};
+pub use navi_seg::{ModelCard, NaviSeg, NaviSegOptions, OracleLabels};
+pub use service::{Perception, PerceptionService, run, run_with_oracle, serve_service};

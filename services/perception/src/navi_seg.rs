@@ -161,6 +161,18 @@ pub struct NaviSeg {
     detectable: Vec<String>,
     recent: Mutex<VecDeque<Arc<Flight>>>,
     runs: AtomicU64,
+    /// Evaluation-only: answers from the simulator's truth instead of the model.
+    oracle: Option<Arc<dyn OracleLabels>>,
+    oracle_misses: AtomicU64,
+}
+
+/// Evaluation-only ground truth of a frame (the error ladder's oracle perception):
+/// the label map, in the model card's class indices (which are the simulator's
+/// label values), at the image's size, and the room type by name. Implemented by
+/// the in-process cluster over the simulator's store of rendered frames; never
+/// configured by a served perception process.
+pub trait OracleLabels: Send + Sync {
+    fn lookup(&self, image: &RgbImage) -> Option<(Vec<u8>, Option<String>)>;
 }
 
 /// One batch's inference, shared by the requests that carry the same images: a scan
@@ -277,6 +289,51 @@ impl NaviSeg {
             detectable,
             recent: Mutex::new(VecDeque::new()),
             runs: AtomicU64::new(0),
+            oracle: None,
+            oracle_misses: AtomicU64::new(0),
+        })
+    }
+
+    /// Answers from `oracle` instead of the model (the oracle-perception rung of the
+    /// error ladder); an image the oracle does not know is segmented by the model
+    /// and counted in [`NaviSeg::oracle_misses`].
+    pub fn with_oracle(mut self, oracle: Arc<dyn OracleLabels>) -> Self {
+        self.oracle = Some(oracle);
+        self
+    }
+
+    /// Images the oracle did not know (segmented by the model instead).
+    pub fn oracle_misses(&self) -> u64 {
+        self.oracle_misses.load(Ordering::Relaxed)
+    }
+
+    /// The oracle's answer for one image, or `None` when it does not know it.
+    fn oracle_answer(&self, img: &RgbImage) -> Option<SegOutput> {
+        let oracle = self.oracle.as_ref()?;
+        let known = oracle
+            .lookup(img)
+            .filter(|(labels, _)| labels.len() == img.width as usize * img.height as usize);
+        let Some((labels, room)) = known else {
+            self.oracle_misses.fetch_add(1, Ordering::Relaxed);
+            return None;
+        };
+        let n = self.card.room_types.len();
+        let room_probs = match room
+            .as_deref()
+            .and_then(|r| self.card.room_types.iter().position(|t| t == r))
+        {
+            Some(i) => (0..n).map(|j| if j == i { 1.0 } else { 0.0 }).collect(),
+            None => vec![1.0 / n.max(1) as f32; n],
+        };
+        let pixels = labels.len();
+        Some(SegOutput {
+            labels: LabelMap {
+                width: img.width,
+                height: img.height,
+                labels,
+                confidence: vec![1.0; pixels],
+            },
+            room_probs,
         })
     }
 
@@ -384,6 +441,32 @@ impl NaviSeg {
     pub fn infer(&self, images: &[RgbImage]) -> Result<Vec<SegOutput>, PerceptionError> {
         if images.is_empty() {
             return Ok(Vec::new());
+        }
+        if self.oracle.is_some() {
+            // Known frames from the oracle, the others (one batch) from the model.
+            let mut out: Vec<Option<SegOutput>> =
+                images.iter().map(|i| self.oracle_answer(i)).collect();
+            let unknown: Vec<RgbImage> = images
+                .iter()
+                .zip(&out)
+                .filter(|(_, o)| o.is_none())
+                .map(|(i, _)| i.clone())
+                .collect();
+            let mut model = if unknown.is_empty() {
+                Vec::new()
+            } else {
+                self.runs.fetch_add(1, Ordering::Relaxed);
+                let raw = self.run_model(self.preprocess(&unknown)?, unknown.len())?;
+                self.postprocess(&unknown, raw)
+            }
+            .into_iter();
+            for o in out.iter_mut().filter(|o| o.is_none()) {
+                *o = model.next();
+            }
+            return out
+                .into_iter()
+                .map(|o| o.ok_or_else(|| PerceptionError::Internal("oracle batch".into())))
+                .collect();
         }
         self.runs.fetch_add(1, Ordering::Relaxed);
         let input = self.preprocess(images)?;

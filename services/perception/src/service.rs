@@ -27,6 +27,15 @@ impl PerceptionService {
     /// The configured backends: `navi-seg` from the model directory, and
     /// `grounding-dino` when its files are configured.
     pub fn new(cfg: PerceptionConfig) -> Result<Self, PerceptionError> {
+        Self::new_with_oracle(cfg, None)
+    }
+
+    /// [`PerceptionService::new`] with navi-seg answering from `oracle` (the
+    /// evaluation-only oracle-perception rung of the error ladder).
+    pub fn new_with_oracle(
+        cfg: PerceptionConfig,
+        oracle: Option<Arc<dyn crate::navi_seg::OracleLabels>>,
+    ) -> Result<Self, PerceptionError> {
         let mut registry = Registry::new(cfg.default_backend.clone());
         // navi-seg is always loaded when it is the default; otherwise only when its
         // model card is there (a grounding-dino-only server needs no navi-seg files).
@@ -40,6 +49,10 @@ impl PerceptionService {
                     seg_dir.display()
                 ))
             })?;
+            let seg = match oracle {
+                Some(o) => seg.with_oracle(o),
+                None => seg,
+            };
             registry.register(Arc::new(seg))?;
         }
         if let Some(g) = &cfg.grounding_dino {
@@ -293,9 +306,19 @@ pub async fn run(
     listener: tokio::net::TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), PerceptionError> {
+    run_with_oracle(cfg, listener, shutdown, None).await
+}
+
+/// [`run`] with navi-seg answering from `oracle` (evaluation-only; in-process).
+pub async fn run_with_oracle(
+    cfg: PerceptionConfig,
+    listener: tokio::net::TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+    oracle: Option<Arc<dyn crate::navi_seg::OracleLabels>>,
+) -> Result<(), PerceptionError> {
     let server_cfg = cfg.server.clone();
     // Loading models is blocking work.
-    let svc = tokio::task::spawn_blocking(move || PerceptionService::new(cfg))
+    let svc = tokio::task::spawn_blocking(move || PerceptionService::new_with_oracle(cfg, oracle))
         .await
         .map_err(|e| PerceptionError::Internal(format!("loading models: {e}")))??;
     serve_service(svc, &server_cfg, listener, shutdown).await

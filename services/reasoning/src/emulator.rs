@@ -413,8 +413,8 @@ impl Emulator {
             .cfg
             .model_styles
             .get(model)
-            .copied()
-            .unwrap_or(self.cfg.reply_style))
+            .cloned()
+            .unwrap_or_else(|| self.cfg.reply_style.clone()))
     }
 }
 
@@ -531,6 +531,18 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
         .cloned()
         .unwrap_or(Value::Null);
     let prompt = Prompt::detect(&system);
+    // A style meant for one prompt leaves the others clean.
+    let style = match &spec.only {
+        Some(p)
+            if !prompt
+                .map(Prompt::version)
+                .unwrap_or("")
+                .starts_with(p.as_str()) =>
+        {
+            ReplyStyle::Clean
+        }
+        _ => style,
+    };
     let fault = if s.over_rate() || (spec.style == ReplyStyle::RateLimited && s.limited(&req.model))
     {
         Fault::RateLimited

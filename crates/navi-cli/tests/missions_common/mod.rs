@@ -59,6 +59,7 @@ pub async fn start_cluster() -> Cluster {
         redis_url: None,
         vlm_concurrency: 8,
         emulator_evidence: true,
+        oracle_perception: false,
     })
     .await
     .expect("cluster")

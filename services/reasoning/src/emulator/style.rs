@@ -142,10 +142,13 @@ impl ReplyStyle {
 
 /// A style and whether it also holds on repair turns (`name!`); by default a model
 /// told what was wrong answers cleanly.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct StyleSpec {
     pub style: ReplyStyle,
     pub persistent: bool,
+    /// Only answers to this prompt (a prompt id prefix such as `verify_progress`)
+    /// are written in the style (`refusal@verify_progress`); the others are clean.
+    pub only: Option<String>,
 }
 
 impl Default for StyleSpec {
@@ -153,6 +156,7 @@ impl Default for StyleSpec {
         StyleSpec {
             style: ReplyStyle::Clean,
             persistent: false,
+            only: None,
         }
     }
 }
@@ -160,7 +164,13 @@ impl Default for StyleSpec {
 impl std::str::FromStr for StyleSpec {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let s = s.trim();
+        let (s, only) = match s.trim().split_once('@') {
+            Some((style, prompt)) if !prompt.trim().is_empty() => {
+                (style.trim(), Some(prompt.trim().to_string()))
+            }
+            Some(_) => return Err(format!("{s:?}: a prompt name must follow '@'")),
+            None => (s.trim(), None),
+        };
         let (name, persistent) = match s.strip_suffix('!') {
             Some(n) => (n, true),
             None => (s, false),
@@ -175,14 +185,22 @@ impl std::str::FromStr for StyleSpec {
                     names.join(", ")
                 )
             })?;
-        Ok(StyleSpec { style, persistent })
+        Ok(StyleSpec {
+            style,
+            persistent,
+            only,
+        })
     }
 }
 
 impl std::fmt::Display for StyleSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let bang = if self.persistent { "!" } else { "" };
-        write!(f, "{}{bang}", self.style.name())
+        write!(f, "{}{bang}", self.style.name())?;
+        match &self.only {
+            Some(p) => write!(f, "@{p}"),
+            None => Ok(()),
+        }
     }
 }
 
