@@ -64,7 +64,8 @@ impl Default for SimConfig {
             idle_timeout: Duration::from_secs(600),
             max_actions: 500,
             forward_step_m: 0.25,
-            turn_step_deg: 15.0,
+            // The paper's R2R-CE protocol (VLN-CE's 15 stays an option).
+            turn_step_deg: 10.0,
             width: 224,
             height: 224,
             hfov_deg: 90.0,

@@ -386,6 +386,7 @@ mod tests {
         };
         let cfg = SimConfig {
             max_actions,
+            turn_step_deg: 15.0,
             ..SimConfig::default()
         };
         session_with(start_yaw, &cfg, ep)
@@ -500,7 +501,7 @@ mod tests {
     fn without_sliding_a_glancing_wall_stops_the_body() {
         // 30 degrees off the wall's normal: sliding carries the body along the wall,
         // a bumper stops it at the first contact.
-        let plan = [(Action::TurnRight, 2), (Action::MoveForward, 8)];
+        let plan = [(Action::TurnRight, 3), (Action::MoveForward, 8)];
         let mut slide = session_cfg(0.0, SimConfig::default());
         run(&mut slide, &plan);
         let mut stop = session_cfg(

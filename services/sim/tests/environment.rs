@@ -131,7 +131,8 @@ async fn observations_are_rgb_and_counters_and_change_with_motion() {
         .expect("traj")
         .into_inner();
     assert_eq!(traj.poses.len(), 3);
-    assert!((traj.poses[1].yaw_deg - traj.poses[0].yaw_deg - 15.0).abs() < 1e-3);
+    // One left turn of the default protocol (the paper's 10 degrees).
+    assert!((traj.poses[1].yaw_deg - traj.poses[0].yaw_deg - 10.0).abs() < 1e-3);
     let map = sim
         .eval
         .top_down_map(TopDownMapRequest {
