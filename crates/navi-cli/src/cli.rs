@@ -199,6 +199,15 @@ pub enum Eval {
         #[arg(long)]
         json: bool,
     },
+    /// Two runs on the same episodes (`navi run` / `navi demo` JSON reports), episode
+    /// by episode: the paired SR and SPL difference (A - B) with 95 % bootstrap
+    /// intervals, and the exact McNemar p-value for SR.
+    Compare {
+        a: std::path::PathBuf,
+        b: std::path::PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// navi-rules decomposition over an R2R-CE file: sub-goal, entity, direction and
     /// coverage statistics (key `instructions`: how many were read).
     Decompose {
@@ -371,6 +380,10 @@ pub struct AgentArgs {
     pub hops: Hops,
     #[command(flatten)]
     pub world: WorldArgs,
+    /// Sets one loop parameter for an ablation, `KEY=JSON` (repeatable), e.g.
+    /// `--loop through_steps=0`; unknown keys are an error naming the known ones.
+    #[arg(long = "loop", value_name = "KEY=JSON")]
+    pub loop_params: Vec<String>,
     /// `emulator` (OpenAI protocol) or `navi-rules` (in-process rules).
     #[arg(long, default_value = "emulator")]
     pub backbone: String,

@@ -5,6 +5,7 @@
 pub mod backtrack_eval;
 pub mod cli;
 pub mod cluster;
+pub mod compare;
 pub mod health;
 pub mod missions;
 pub mod sweep;

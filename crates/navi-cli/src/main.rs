@@ -107,6 +107,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             AgentArgs {
                 hops,
                 world,
+                loop_params,
                 backbone,
                 concurrency,
                 report_dir,
@@ -169,13 +170,16 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         .take(episodes)
         .collect();
     let (hops_budget, graph) = hops.loop_params();
-    let cfg = navi_orchestrator::AgentConfig {
-        backbone,
-        hops: hops_budget,
-        graph,
-        refine,
-        ..navi_orchestrator::AgentConfig::default()
-    };
+    let mut params = serde_json::json!({ "hops": hops_budget, "graph": graph, "refine": refine });
+    for kv in &loop_params {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--loop {kv:?}: expected KEY=JSON"))?;
+        let v: serde_json::Value = serde_json::from_str(v.trim())
+            .with_context(|| format!("--loop {kv:?}: the value is not JSON"))?;
+        params[k.trim()] = v;
+    }
+    let cfg = navi_orchestrator::sweep::agent_config(&backbone, &params)?;
     let results = navi_orchestrator::runner::run_many(
         cluster.env.clone(),
         cluster.eval.clone(),
@@ -344,6 +348,18 @@ fn main() -> anyhow::Result<()> {
         } => {
             let report = navi_perception::evaluate(model_dir.as_deref(), images, seed)
                 .context("perception evaluation")?;
+            print_report(&report, json)
+        }
+        Command::Eval {
+            what: Eval::Compare { a, b, json },
+        } => {
+            let read = |p: &std::path::Path| -> anyhow::Result<serde_json::Value> {
+                let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+                anyhow::ensure!(bytes.len() <= 256 << 20, "{} is over 256 MiB", p.display());
+                serde_json::from_slice(&bytes)
+                    .with_context(|| format!("{} is not JSON", p.display()))
+            };
+            let report = navi_cli::compare::compare(&read(&a)?, &read(&b)?)?;
             print_report(&report, json)
         }
         Command::Eval {

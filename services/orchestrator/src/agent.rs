@@ -1622,7 +1622,15 @@ pub async fn run_episode_with(
                         g += 1;
                     }
                 }
-                if stop {
+                if stop && body.episode_over() {
+                    // The scan that verified it spent the last action: no STOP can
+                    // be sent any more.
+                    mem.log.decide(
+                        "stop",
+                        "too late",
+                        "the terminal sub-goal committed after the last action",
+                    );
+                } else if stop {
                     body.act(Action::Stop).await?;
                     out.spend.stop += 1;
                     out.stop_called = true;
