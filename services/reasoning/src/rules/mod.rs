@@ -8,7 +8,7 @@ pub mod decompose;
 /// Revision of navi-rules' answers. Bump it whenever a change can alter an answer:
 /// the VLM emulator's default model id carries it, and response-cache keys include
 /// the model id, so cached answers of older rules are never served for newer ones.
-pub const REVISION: u32 = 7;
+pub const REVISION: u32 = 6;
 
 /// The emulator's default model id, `navi-vlm-emulator-r<REVISION>`.
 pub fn emulator_model_id() -> String {
