@@ -508,9 +508,10 @@ async fn cancel_mid_segment_stops_the_robot_within_one_step() {
     h.finish().await;
 }
 
-/// Episode 4 of the built-in val_unseen split is one the agent completes over the
-/// robot link (found by running episodes 0-4 as missions: 0-3 spend their 500 actions,
-/// 4 commits its terminal sub-goal and stops). The mission succeeds exactly then, and
+/// Episode 0 of the built-in val_unseen split is one the agent completes over the
+/// robot link at 15 degree turns (found by running episodes 0-4 as missions with the
+/// loop of issue 16: 0, 1 and 2 commit their terminal sub-goal and stop, 3 and 4 spend
+/// their 500 actions). The mission succeeds exactly then, and
 /// the robot's STOP was its last action. The evaluator (test side only) is asked how
 /// close the stop was, and the figure printed; the mission does not depend on it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -523,7 +524,7 @@ async fn a_mission_the_agent_completes_succeeds() {
     .await;
     let key = h.tenant("acme").await;
     let (id, cred) = h.register_robot(&key, "r1").await;
-    let robot = h.robot(&id, &cred, "4", |_| {});
+    let robot = h.robot(&id, &cred, "0", |_| {});
     h.wait_robot(&key, "r1", "ONLINE").await;
     let instruction = wait_instruction(&robot).await;
     let params = serde_json::json!({"backbone": "emulator", "max_actions": 500});

@@ -53,6 +53,10 @@ pub async fn start_cluster() -> Cluster {
         sim: navi_sim::SimConfig {
             episodes_per_split: 5,
             max_actions: 5000,
+            // The missions tests' action budgets were sized for 15 degree turns (a
+            // scan of 20 turns, not 30); they test the mission plumbing, not the
+            // benchmark protocol.
+            turn_step_deg: 15.0,
             ..navi_sim::SimConfig::default()
         },
         emulator: navi_reasoning::emulator::EmulatorConfig::default(),
