@@ -510,8 +510,8 @@ async fn cancel_mid_segment_stops_the_robot_within_one_step() {
 
 /// Episode 0 of the built-in val_unseen split is one the agent completes over the
 /// robot link at 15 degree turns (found by running episodes 0-4 as missions with the
-/// loop of issue 16: 0, 1 and 2 commit their terminal sub-goal and stop, 3 and 4 spend
-/// their 500 actions). The mission succeeds exactly then, and
+/// loop of issue 16: 0, 1 and 2 commit their terminal sub-goal and stop, 3 spends its
+/// 500 actions; 4 was not run again). The mission succeeds exactly then, and
 /// the robot's STOP was its last action. The evaluator (test side only) is asked how
 /// close the stop was, and the figure printed; the mission does not depend on it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -16,7 +16,8 @@ pub fn navi(args: &[&str]) -> Command {
 }
 
 /// Queues a sweep (`navi sweep --workers 0`: no worker here) of `limit` episodes of
-/// backbone navi-rules x `hops`, at most `max_actions` each; its JSON answer.
+/// backbone navi-rules x `hops`, at most `max_actions` each at 15 degree turns; its
+/// JSON answer.
 pub fn queue_sweep(store: &str, hops: &str, limit: &str, max_actions: &str) -> serde_json::Value {
     let out = navi(&[
         "sweep",
@@ -30,6 +31,10 @@ pub fn queue_sweep(store: &str, hops: &str, limit: &str, max_actions: &str) -> s
         limit,
         "--max-actions",
         max_actions,
+        // The budgets of these queue tests were sized for 15 degree turns (a
+        // 20-turn scan); they test the queue, not the benchmark protocol.
+        "--turn-step-deg",
+        "15",
         "--workers",
         "0",
         "--json",
