@@ -33,6 +33,21 @@ pub struct ClusterOptions {
     pub oracle_perception: bool,
 }
 
+impl Default for ClusterOptions {
+    /// The demo's cluster: the default simulator and emulator, no Redis, 8 VLM calls
+    /// in flight, the emulator grounded in perception, model perception.
+    fn default() -> Self {
+        ClusterOptions {
+            sim: navi_sim::SimConfig::default(),
+            emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+            redis_url: None,
+            vlm_concurrency: 8,
+            emulator_evidence: true,
+            oracle_perception: false,
+        }
+    }
+}
+
 /// Frames the oracle store keeps (about 50 KB of labels each at 224 x 224).
 const ORACLE_FRAMES: usize = 2048;
 

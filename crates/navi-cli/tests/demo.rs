@@ -11,11 +11,7 @@ async fn two_episodes_run_through_every_service() {
             max_actions: 200,
             ..navi_sim::SimConfig::default()
         },
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: false,
+        ..Default::default()
     })
     .await
     .expect("cluster");
@@ -70,10 +66,7 @@ async fn with_refusals(prompt: &str) -> navi_orchestrator::runner::EpisodeResult
             ..navi_sim::SimConfig::default()
         },
         emulator,
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: false,
+        ..Default::default()
     })
     .await
     .expect("cluster");

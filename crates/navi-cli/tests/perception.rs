@@ -62,11 +62,7 @@ async fn the_cluster_starts_perception_when_the_model_is_shipped() {
             episodes_per_split: 1,
             ..navi_sim::SimConfig::default()
         },
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: false,
+        ..Default::default()
     })
     .await
     .expect("cluster");
@@ -113,11 +109,8 @@ async fn oracle_perception_answers_rendered_frames_from_the_simulator() {
             episodes_per_split: 1,
             ..navi_sim::SimConfig::default()
         },
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
         oracle_perception: true,
+        ..Default::default()
     })
     .await
     .expect("cluster");

@@ -31,11 +31,7 @@ async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
             max_actions: 240,
             ..navi_sim::SimConfig::default()
         },
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: false,
+        ..Default::default()
     })
     .await
     .expect("cluster");
