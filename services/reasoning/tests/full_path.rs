@@ -53,19 +53,7 @@ async fn every_call(c: &mut ReasoningClient<Channel>, backbone: &str) -> Vec<v1:
     assert!(f.target_point.is_some());
     calls.push(f.call.expect("call"));
     let v = c
-        .verify_progress(v1::VerifyProgressRequest {
-            backbone: backbone.into(),
-            sub_goal: Some(left_goal()),
-            association: v1::AssociationKind::New as i32,
-            visit: Some(scan(30)),
-            semantics: Some(v1::SemanticSignature {
-                room_type: "kitchen".into(),
-                room_confidence: 0.7,
-                objects: vec!["stove".into()],
-                description: String::new(),
-            }),
-            history: vec!["left the bedroom".into()],
-        })
+        .verify_progress(verify_request(backbone))
         .await
         .expect("verify")
         .into_inner();

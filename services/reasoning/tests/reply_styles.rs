@@ -63,21 +63,7 @@ async fn five_calls(
         })
         .await;
     done(split(r, |v| v.call.take()), &mut out);
-    let r = c
-        .verify_progress(v1::VerifyProgressRequest {
-            backbone: backbone.into(),
-            sub_goal: Some(left_goal()),
-            association: v1::AssociationKind::New as i32,
-            visit: Some(scan(30)),
-            semantics: Some(v1::SemanticSignature {
-                room_type: "kitchen".into(),
-                room_confidence: 0.7,
-                objects: vec!["stove".into()],
-                description: String::new(),
-            }),
-            history: vec!["left the bedroom".into()],
-        })
-        .await;
+    let r = c.verify_progress(verify_request(backbone)).await;
     done(split(r, |v| v.call.take()), &mut out);
     let r = c
         .describe(v1::DescribeRequest {

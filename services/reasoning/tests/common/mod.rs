@@ -160,3 +160,21 @@ pub fn left_goal() -> v1::SubGoal {
 }
 
 pub const INSTRUCTION: &str = "Walk out of the bedroom and turn right. Go down the hallway past the plant and stop at the wooden door.";
+
+/// The VerifyProgress request the full-path and reply-style tests send: the left-turn
+/// sub-goal on a new place described as a kitchen.
+pub fn verify_request(backbone: &str) -> v1::VerifyProgressRequest {
+    v1::VerifyProgressRequest {
+        backbone: backbone.into(),
+        sub_goal: Some(left_goal()),
+        association: v1::AssociationKind::New as i32,
+        visit: Some(scan(30)),
+        semantics: Some(v1::SemanticSignature {
+            room_type: "kitchen".into(),
+            room_confidence: 0.7,
+            objects: vec!["stove".into()],
+            description: String::new(),
+        }),
+        history: vec!["left the bedroom".into()],
+    }
+}
