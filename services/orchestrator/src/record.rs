@@ -146,6 +146,45 @@ impl CycleSink for NoSink {
     }
 }
 
+/// Keeps what a diagnosis needs of every cycle (its action count, sub-goal and
+/// decisions), without the images: `navi run` writes it into its report so that each
+/// cycle can be laid beside the evaluator's trajectory.
+#[derive(Debug, Default)]
+pub struct TraceSink {
+    pub cycles: Vec<serde_json::Value>,
+    /// The decomposition, "completion: text" per sub-goal.
+    pub sub_goals: Vec<String>,
+}
+
+#[tonic::async_trait]
+impl CycleSink for TraceSink {
+    async fn commit(&mut self, record: &CycleRecord) -> Result<(), String> {
+        // Bounded by the loop's cycle limit.
+        self.cycles.push(serde_json::json!({
+            "cycle": record.cycle,
+            "sub_goal": record.sub_goal_index,
+            "actions": record.actions.len(),
+            "decisions": record
+                .decisions
+                .iter()
+                .map(|d| format!("{} {}: {}", d.kind, d.outcome, d.rationale))
+                .collect::<Vec<_>>(),
+        }));
+        Ok(())
+    }
+
+    async fn commit_with(
+        &mut self,
+        record: &CycleRecord,
+        extras: &CycleExtras,
+    ) -> Result<(), String> {
+        for g in &extras.sub_goals {
+            self.sub_goals.push(format!("{}: {}", g.completion, g.text));
+        }
+        self.commit(record).await
+    }
+}
+
 /// Keeps every record in memory (tests).
 #[derive(Debug, Default)]
 pub struct MemorySink {

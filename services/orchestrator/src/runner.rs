@@ -36,6 +36,10 @@ pub struct EpisodeResult {
     /// Where the episode was lost (`None`: it succeeded).
     #[serde(default)]
     pub failure: Option<crate::stats::Failure>,
+    /// Evaluator-side diagnosis (`navi run` only): the evaluator's trajectory and
+    /// each cycle's action count and decisions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<serde_json::Value>,
 }
 
 impl EpisodeResult {
@@ -133,10 +137,15 @@ pub async fn run_one(
     episode_id: &str,
     cfg: &AgentConfig,
 ) -> EpisodeResult {
-    let mut sink = crate::record::NoSink;
-    run_one_recorded(env, eval, services, split, episode_id, cfg, &mut sink, &[])
-        .await
-        .result
+    let mut sink = crate::record::TraceSink::default();
+    let rec = run_one_recorded(env, eval, services, split, episode_id, cfg, &mut sink, &[]).await;
+    let mut result = rec.result;
+    result.trace = Some(serde_json::json!({
+        "sub_goals": sink.sub_goals,
+        "cycles": sink.cycles,
+        "trajectory": rec.trajectory,
+    }));
+    result
 }
 
 /// A scored episode and what the evaluator saw of it. The trajectory is evaluator
@@ -191,6 +200,7 @@ pub async fn run_one_recorded(
         success_radius_m: 0.0,
         max_actions: 0,
         failure: None,
+        trace: None,
     };
     let (mut body, session) = match EnvironmentBody::reset(env.clone(), split, episode_id).await {
         Ok(b) => {
@@ -325,6 +335,7 @@ mod tests {
             success_radius_m: 3.0,
             max_actions: 500,
             failure: None,
+            trace: None,
         }
     }
 
