@@ -76,6 +76,13 @@ pub struct AgentConfig {
     /// Cycles a non-terminal sub-goal may take before the loop moves on to the next
     /// (0: no bound).
     pub sub_goal_cycles: u32,
+    /// At every new stop where the current waypoint does not commit, also verify the
+    /// terminal sub-goal: an instruction's goal seen close by ends the episode there
+    /// instead of being walked past on the way to a waypoint.
+    pub lookahead_terminal: bool,
+    /// A room exit followed by a room entry completes in the entered room
+    /// (`plan::fold_exits`).
+    pub fold_exits: bool,
 }
 
 impl Default for AgentConfig {
@@ -91,6 +98,8 @@ impl Default for AgentConfig {
             through_steps: 6,
             chain_verify: true,
             sub_goal_cycles: 3,
+            lookahead_terminal: true,
+            fold_exits: true,
         }
     }
 }
@@ -1248,7 +1257,7 @@ pub async fn run_episode_with(
         steps_per_view,
         facing: 0,
     };
-    let (mut mem, mut out, sub_goals, mut g, mut hops_used, mut here, mut history, mut cycle);
+    let (mut mem, mut out, mut sub_goals, mut g, mut hops_used, mut here, mut history, mut cycle);
     let mut branch: Vec<(usize, u32)>;
     let mut current_scan;
     if resume.is_empty() {
@@ -1275,8 +1284,20 @@ pub async fn run_episode_with(
         .map_err(rpc("reasoning"))?
         .into_inner();
         mem.log.call(&mut out, "decompose", &dec.call);
-        let folded;
+        let (folded, exits);
         (sub_goals, folded) = crate::plan::fold_turns(dec.sub_goals);
+        exits = if cfg.fold_exits {
+            crate::plan::fold_exits(&mut sub_goals)
+        } else {
+            0
+        };
+        if exits > 0 {
+            mem.log.decide(
+                "plan",
+                format!("{exits} exits given their next room"),
+                "an exit is complete in the room the next sub-goal enters",
+            );
+        }
         if folded > 0 {
             mem.log.decide(
                 "plan",
@@ -1576,6 +1597,38 @@ pub async fn run_episode_with(
         history.push(line);
         if history.len() > 8 {
             history.remove(0);
+        }
+        let (mut v, mut sub_goal) = (v, sub_goal);
+        if v != navi_domain::Verdict::Commit
+            && cfg.lookahead_terminal
+            && !sub_goal.terminal
+            && let Some(last) = sub_goals.last()
+        {
+            let (lv, why) = verify_here(
+                services,
+                cfg,
+                last,
+                kind,
+                &current_scan,
+                &history,
+                &mut mem.log,
+                &mut out,
+            )
+            .await?;
+            mem.log.decide(
+                "lookahead",
+                format!("{lv:?}").to_lowercase(),
+                format!("the terminal sub-goal {} here: {why}", last.index),
+            );
+            if lv == navi_domain::Verdict::Commit {
+                out.decisions.push(format!(
+                    "sub-goal {} (terminal) here -> Commit: {why}",
+                    last.index
+                ));
+                g = sub_goals.len() - 1;
+                sub_goal = last;
+                v = lv;
+            }
         }
         let mut stop = false;
         match v {

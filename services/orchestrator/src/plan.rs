@@ -57,6 +57,30 @@ pub fn fold_turns(sub_goals: Vec<v1::SubGoal>) -> (Vec<v1::SubGoal>, usize) {
     (out, folded)
 }
 
+/// Gives a room exit that names only the room it leaves the room the next sub-goal
+/// enters ("leave the kitchen", "enter the corridor"): the exit is complete in that
+/// room, not in whichever room a doorway happened to open onto, so a wrong doorway is
+/// not committed and then walked on from. The entity is appended and the text says
+/// it, so any backbone reads the same goal. Returns how many exits were given one.
+pub fn fold_exits(sub_goals: &mut [v1::SubGoal]) -> usize {
+    let mut n = 0;
+    for i in 1..sub_goals.len() {
+        let (head, tail) = sub_goals.split_at_mut(i);
+        let (exit, next) = (&mut head[i - 1], &tail[0]);
+        if exit.completion == v1::CompletionType::RoomExit as i32
+            && next.completion == v1::CompletionType::RoomEnter as i32
+            && exit.entities.len() <= 1
+            && let Some(room) = next.entities.last()
+            && !exit.entities.contains(room)
+        {
+            exit.text = format!("{}, into the {}", exit.text.trim(), room.trim());
+            exit.entities.push(room.clone());
+            n += 1;
+        }
+    }
+    n
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -125,5 +149,42 @@ mod tests {
         assert_eq!(out.len(), 2);
         let (out, folded) = fold_turns(vec![goal("Turn left.", C::DirectionFollow, D::Left, "")]);
         assert_eq!((out.len(), folded), (1, 0));
+    }
+
+    #[test]
+    fn an_exit_is_complete_in_the_room_the_next_sub_goal_enters() {
+        let mut plan = vec![
+            goal(
+                "leave the kitchen",
+                v1::CompletionType::RoomExit,
+                v1::Direction::None,
+                "kitchen",
+            ),
+            goal(
+                "enter the corridor",
+                v1::CompletionType::RoomEnter,
+                v1::Direction::None,
+                "corridor",
+            ),
+            goal(
+                "exit the corridor",
+                v1::CompletionType::RoomExit,
+                v1::Direction::None,
+                "corridor",
+            ),
+            goal(
+                "stop at the sofa",
+                v1::CompletionType::ObjectStop,
+                v1::Direction::None,
+                "sofa",
+            ),
+        ];
+        assert_eq!(fold_exits(&mut plan), 1);
+        assert_eq!(plan[0].entities, vec!["kitchen", "corridor"]);
+        assert_eq!(plan[0].text, "leave the kitchen, into the corridor");
+        // An exit not followed by an entry keeps its own goal.
+        assert_eq!(plan[2].entities, vec!["corridor"]);
+        // Folding twice changes nothing more.
+        assert_eq!(fold_exits(&mut plan), 0);
     }
 }

@@ -147,6 +147,7 @@ impl Evidence for PerceptionEvidence {
                 ev.phrase_score = Some(best.map(|d| d.score).unwrap_or(0.0));
                 ev.phrase_area = best.map(|d| area_fraction(d, w, h));
                 ev.phrase_box = best.and_then(box_of);
+                ev.phrase_bottom = ev.phrase_box.filter(|_| h > 0).map(|b| b[3] / h as f32);
             }
             let door = best_of(dets, DOORWAY);
             ev.door_score = Some(door.map(|d| d.score).unwrap_or(0.0));

@@ -608,7 +608,9 @@ struct Np {
 
 fn kind_of(words: &[&str]) -> Kind {
     let head = words.last().copied().unwrap_or("");
-    if words.ends_with(&["entrance", "hall"]) || ROOM_HEADS.contains(&head) {
+    // "storeroom", "playroom", "mudroom": an English compound in -room is a room.
+    let compound_room = head.len() > 4 && head.ends_with("room");
+    if words.ends_with(&["entrance", "hall"]) || ROOM_HEADS.contains(&head) || compound_room {
         Kind::Room
     } else if PORTAL_HEADS.contains(&head) {
         Kind::Portal
@@ -1112,6 +1114,19 @@ mod tests {
                 Tok::Punct(_) => None,
             })
             .collect()
+    }
+
+    #[test]
+    fn compound_room_nouns_are_rooms() {
+        for (np, room) in [
+            (&["the", "storeroom"][..], true),
+            (&["the", "playroom"][..], true),
+            (&["a", "mudroom"][..], true),
+            (&["the", "broom"][..], false),
+            (&["the", "sofa"][..], false),
+        ] {
+            assert_eq!(kind_of(np) == Kind::Room, room, "{np:?}");
+        }
     }
 
     #[test]

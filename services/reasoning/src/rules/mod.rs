@@ -8,7 +8,7 @@ pub mod decompose;
 /// Revision of navi-rules' answers. Bump it whenever a change can alter an answer:
 /// the VLM emulator's default model id carries it, and response-cache keys include
 /// the model id, so cached answers of older rules are never served for newer ones.
-pub const REVISION: u32 = 6;
+pub const REVISION: u32 = 7;
 
 /// The emulator's default model id, `navi-vlm-emulator-r<REVISION>`.
 pub fn emulator_model_id() -> String {
@@ -31,6 +31,10 @@ pub struct ViewEvidence {
     pub phrase_area: Option<f32>,
     /// Box of the best detection of the query, pixels (x_min, y_min, x_max, y_max).
     pub phrase_box: Option<[f32; 4]>,
+    /// The bottom edge of that box as a fraction of the image height (1: the bottom
+    /// row). For a thing standing on the floor it is where it meets the floor: the
+    /// lower it is, the closer the thing.
+    pub phrase_bottom: Option<f32>,
     /// Best doorway detection (room changes go through one).
     pub door_score: Option<f32>,
     pub door_area: Option<f32>,
@@ -132,7 +136,10 @@ pub fn rank_views(
         .iter()
         .any(|e| e.phrase_score.is_some() || e.door_score.is_some());
     let portal = is_room_change(sub_goal);
-    let mut ranked: Vec<RankedView> = yaws_deg
+    // The room a room change heads for: a view that shows that room's own furniture
+    // (a stove through the doorway) is the way into it.
+    let heading_for = portal.then(|| target_room(sub_goal)).flatten();
+    let mut ranked: Vec<(f32, RankedView)> = yaws_deg
         .iter()
         .enumerate()
         .filter(|(i, _)| !excluded.contains(&(*i as u32)))
@@ -158,16 +165,26 @@ pub fn rank_views(
                 } else {
                     0.3
                 };
-                let s = (1.0 - w_dir - 0.15) * seen + w_dir * dir_score + 0.15 * floor;
+                let furnished = heading_for.is_some_and(|r| {
+                    furnishing_views(r, std::slice::from_ref(&ev)) > 0
+                });
+                let s = (1.0 - w_dir - 0.15) * seen
+                    + w_dir * dir_score
+                    + 0.15 * floor
+                    + if furnished { 0.3 } else { 0.0 };
                 let what = if door > phrase {
                     "a doorway".to_string()
                 } else {
                     format!("'{}'", sub_goal.visual_query)
                 };
+                let through = match heading_for {
+                    Some(r) if furnished => format!("; the {r}'s furniture is in view"),
+                    _ => String::new(),
+                };
                 (
                     s,
                     format!(
-                        "navi-rules: {what} detected at {seen:.2}, floor {floor:.2}; view at {yaw:.0} deg is {off:.0} deg from the {dir_name} direction"
+                        "navi-rules: {what} detected at {seen:.2}, floor {floor:.2}; view at {yaw:.0} deg is {off:.0} deg from the {dir_name} direction{through}"
                     ),
                 )
             } else {
@@ -178,19 +195,32 @@ pub fn rank_views(
                     ),
                 )
             };
-            RankedView {
-                view_index: i as u32,
-                score: score.clamp(0.0, 1.0),
-                reason,
-            }
+            (
+                score,
+                RankedView {
+                    view_index: i as u32,
+                    score: score.clamp(0.0, 1.0),
+                    reason,
+                },
+            )
         })
         .collect();
+    // Sorted on the unclamped score, so that evidence above 1 still orders views.
     ranked.sort_by(|a, b| {
-        b.score
-            .total_cmp(&a.score)
-            .then(a.view_index.cmp(&b.view_index))
+        b.0.total_cmp(&a.0)
+            .then(a.1.view_index.cmp(&b.1.view_index))
     });
-    ranked
+    ranked.into_iter().map(|(_, r)| r).collect()
+}
+
+/// The room type a room change is complete in: the entered room, or for an exit
+/// that names where it leads ("leave the kitchen into the hall"), that room.
+fn target_room(g: &SubGoal) -> Option<&'static str> {
+    let rooms: Vec<&'static str> = g.entities.iter().filter_map(|e| room_type_of(e)).collect();
+    match g.completion {
+        CompletionType::RoomExit => rooms.get(1).copied(),
+        _ => rooms.last().copied(),
+    }
 }
 
 /// Where on the floor to head for in a view: under the detected query (or doorway),
@@ -369,6 +399,14 @@ const REACH_AREA: f32 = 0.015;
 const STOP_AREA: f32 = 0.03;
 /// Share of the six views that must agree on the room.
 const ROOM_SHARE: f32 = 0.5;
+/// A stop target whose box reaches this low in a view stands within about 3 m of a
+/// camera 1.25 m above the floor with a 90 degree vertical field of view (the row
+/// 0.72 of the height is 24 degrees below the horizon): near enough to stop at
+/// however small it looks. Things that hang on walls end higher and are judged by
+/// their area alone, and so are things that lie flat on the floor (their near edge
+/// is not where they are).
+const NEAR_BOTTOM: f32 = 0.72;
+const FLAT_ON_THE_FLOOR: [&str; 4] = ["rug", "carpet", "mat", "doormat"];
 
 /// Verifies progress from perception evidence over the visit's views when there is
 /// some, else from the place description.
@@ -473,6 +511,17 @@ fn verify_from_evidence(
                     }
                 })
                 .max_by(|a, b| (a.0 * a.1.sqrt()).total_cmp(&(b.0 * b.1.sqrt())));
+            // A confident detection that meets the floor low in its view is close.
+            let flat = words(&g.visual_query)
+                .iter()
+                .any(|w| FLAT_ON_THE_FLOOR.contains(&w.as_str()));
+            let near = !door
+                && !flat
+                && evidence.iter().any(|e| {
+                    e.phrase_score.unwrap_or(0.0) >= 0.5
+                        && e.phrase_bottom.is_some_and(|b| b >= NEAR_BOTTOM)
+                        && e.phrase_area.unwrap_or(0.0) >= REACH_AREA / 3.0
+                });
             let what = if door {
                 "a doorway".to_string()
             } else {
@@ -489,6 +538,10 @@ fn verify_from_evidence(
                         "{what} detected at {s:.2} covering {:.1} % of a view",
                         a * 100.0
                     ),
+                ),
+                _ if near => (
+                    Verdict::Commit,
+                    format!("{what} detected standing on the floor low in a view: close by"),
                 ),
                 Some((s, a)) if s >= 0.5 => (
                     Verdict::Intermediate,
@@ -658,6 +711,55 @@ mod tests {
         ev[3].phrase_score = Some(0.9);
         let r = rank_views(&goal(Direction::Forward, "sink"), &yaws, &[], &ev);
         assert_eq!(r[0].view_index, 3);
+    }
+
+    #[test]
+    fn a_room_change_heads_for_the_doorway_showing_the_target_room() {
+        let yaws = [0.0, 60.0, 120.0, 180.0, 240.0, 300.0];
+        let door = ViewEvidence {
+            door_score: Some(0.9),
+            phrase_score: Some(0.0),
+            floor_fraction: Some(0.4),
+            ..Default::default()
+        };
+        let mut ev = vec![door.clone(); 6];
+        ev[4].objects = vec!["stove".into()];
+        let mut g = goal(Direction::Forward, "kitchen");
+        g.completion = CompletionType::RoomEnter;
+        let r = rank_views(&g, &yaws, &[], &ev);
+        assert_eq!(r[0].view_index, 4, "{r:?}");
+        assert!(
+            r[0].reason.contains("kitchen's furniture"),
+            "{}",
+            r[0].reason
+        );
+        // Without a stove in view, the direction word decides among equal doorways.
+        ev[4].objects.clear();
+        assert_eq!(rank_views(&g, &yaws, &[], &ev)[0].view_index, 0);
+    }
+
+    #[test]
+    fn a_stop_target_meeting_the_floor_low_in_view_is_close_enough() {
+        let mut g = goal(Direction::None, "armchair");
+        g.completion = CompletionType::ObjectStop;
+        let seen = |area: f32, bottom: f32| ViewEvidence {
+            phrase_score: Some(0.9),
+            phrase_area: Some(area),
+            phrase_bottom: Some(bottom),
+            ..Default::default()
+        };
+        let verdict = |e: ViewEvidence| verify(&g, AssociationKind::New, None, &[e]).verdict;
+        // Small and high in the view: far away.
+        assert_eq!(verdict(seen(0.011, 0.6)), Verdict::Intermediate);
+        // Just as small but down near the bottom: close, however small it looks.
+        assert_eq!(verdict(seen(0.011, 0.8)), Verdict::Commit);
+        // A speck low in the view is not enough.
+        assert_eq!(verdict(seen(0.001, 0.8)), Verdict::Intermediate);
+        // A rug's near edge is low in the view from metres away.
+        let mut rug = goal(Direction::None, "fabric rug");
+        rug.completion = CompletionType::ObjectStop;
+        let v = verify(&rug, AssociationKind::New, None, &[seen(0.011, 0.8)]);
+        assert_eq!(v.verdict, Verdict::Intermediate);
     }
 
     #[test]
