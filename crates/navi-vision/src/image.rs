@@ -5,19 +5,50 @@ use navi_domain::{EncodedImage, ImageEncoding, ImageLimits, RgbImage};
 use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Vector, VectorToVec};
 use opencv::{imgcodecs, imgproc};
 
-/// Validates `img` against `limits` and decodes it to RGB; the decoded size must match
-/// the declared one.
+/// The smallest width and height [`decode`] accepts. The services' vision code
+/// (image pyramids, feature windows, resizes to model inputs) is not defined on
+/// smaller frames, and OpenCV answers them with assertion failures; no camera sends
+/// them.
+pub const MIN_SIDE_PX: u32 = 16;
+
+/// Validates `img` against `limits` and decodes it to RGB. The true size is read from
+/// the encoded header ([`crate::header::probe`]) and must match the declared one
+/// before any decoder runs, so a small payload cannot make the decoder allocate for a
+/// frame larger than the limits; the decoded size is checked again after.
 pub fn decode(img: &EncodedImage, limits: &ImageLimits) -> Result<RgbImage, VisionError> {
     img.validate(limits)?;
+    if img.width < MIN_SIDE_PX || img.height < MIN_SIDE_PX {
+        return Err(VisionError::TooSmall {
+            width: img.width,
+            height: img.height,
+            min: MIN_SIDE_PX,
+        });
+    }
     if img.encoding == ImageEncoding::RawRgb8 {
         return Ok(RgbImage::new(img.width, img.height, img.data.clone())?);
     }
-    let buf = Vector::<u8>::from_slice(&img.data);
-    let bgr =
-        imgcodecs::imdecode(&buf, imgcodecs::IMREAD_COLOR).map_err(|e| VisionError::Decode {
+    let (true_w, true_h) =
+        crate::header::probe(img.encoding, &img.data).map_err(|e| VisionError::Decode {
             encoding: img.encoding,
-            reason: e.message,
+            reason: e.to_string(),
         })?;
+    if (true_w, true_h) != (img.width, img.height) {
+        return Err(VisionError::DimensionMismatch {
+            declared_w: img.width,
+            declared_h: img.height,
+            actual_w: true_w,
+            actual_h: true_h,
+        });
+    }
+    let buf = Vector::<u8>::from_slice(&img.data);
+    let bgr = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_COLOR).map_err(|e| {
+        // OpenCV's text names its own source lines; the client gets ours.
+        tracing::debug!(encoding = ?img.encoding, error = %e.message, "imdecode failed");
+        VisionError::Decode {
+            encoding: img.encoding,
+            reason: "not a decodable image".into(),
+        }
+    })?;
     if bgr.empty() {
         return Err(VisionError::Decode {
             encoding: img.encoding,

@@ -8,12 +8,13 @@
 //! (`spawn_blocking` or a bounded worker pool), never on the async runtime.
 
 pub mod grounding_dino;
+pub mod header;
 pub mod image;
 pub mod onnx;
 pub mod sam;
 pub mod wordpiece;
 
-pub use image::{decode, encode_jpeg, encode_png, resize_rgb};
+pub use image::{MIN_SIDE_PX, decode, encode_jpeg, encode_png, resize_rgb};
 pub use onnx::{OnnxError, ort_environment};
 
 #[derive(Debug, thiserror::Error)]
@@ -25,6 +26,8 @@ pub enum VisionError {
         encoding: navi_domain::ImageEncoding,
         reason: String,
     },
+    #[error("image is {width}x{height}, smaller than the {min}x{min} minimum")]
+    TooSmall { width: u32, height: u32, min: u32 },
     #[error("image declares {declared_w}x{declared_h} but decodes to {actual_w}x{actual_h}")]
     DimensionMismatch {
         declared_w: u32,
@@ -34,4 +37,12 @@ pub enum VisionError {
     },
     #[error("opencv: {0}")]
     OpenCv(#[from] opencv::Error),
+}
+
+impl VisionError {
+    /// Whether the fault is ours (an OpenCV call failing on an image that passed
+    /// validation) rather than the client's. Its text must not reach a client.
+    pub fn is_internal(&self) -> bool {
+        matches!(self, VisionError::OpenCv(_))
+    }
 }

@@ -165,3 +165,115 @@ fn images_round_trip_and_bad_ones_are_refused() {
     let zero = EncodedImage { width: 0, ..png };
     assert!(navi_vision::decode(&zero, &limits).is_err());
 }
+
+/// A JPEG of SOI, a baseline frame header claiming `width` x `height`, and EOI: what a
+/// decompression bomb looks like to the header reader, in a few dozen bytes.
+fn jpeg_bomb(width: u16, height: u16) -> Vec<u8> {
+    let mut v = vec![0xFF, 0xD8, 0xFF, 0xC0, 0x00, 0x11, 0x08];
+    v.extend_from_slice(&height.to_be_bytes());
+    v.extend_from_slice(&width.to_be_bytes());
+    v.extend_from_slice(&[3, 1, 0x22, 0, 2, 0x11, 1, 3, 0x11, 1]);
+    v.extend_from_slice(&[0xFF, 0xD9]);
+    v
+}
+
+/// A PNG of signature, IHDR claiming `width` x `height` and IEND.
+fn png_bomb(width: u32, height: u32) -> Vec<u8> {
+    let mut v = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+    v.extend_from_slice(&13u32.to_be_bytes());
+    v.extend_from_slice(b"IHDR");
+    v.extend_from_slice(&width.to_be_bytes());
+    v.extend_from_slice(&height.to_be_bytes());
+    v.extend_from_slice(&[8, 2, 0, 0, 0, 0, 0, 0, 0]);
+    v.extend_from_slice(&[0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82]);
+    v
+}
+
+#[test]
+fn decode_refuses_a_header_larger_than_declared_before_decoding() {
+    use navi_vision::VisionError;
+    let limits = ImageLimits::default();
+    for (encoding, data) in [
+        (ImageEncoding::Jpeg, jpeg_bomb(20000, 20000)),
+        (ImageEncoding::Png, png_bomb(20000, 20000)),
+    ] {
+        let declared_small = EncodedImage {
+            encoding,
+            width: 224,
+            height: 224,
+            data: data.clone(),
+        };
+        match navi_vision::decode(&declared_small, &limits) {
+            Err(VisionError::DimensionMismatch {
+                actual_w: 20000,
+                actual_h: 20000,
+                ..
+            }) => {}
+            other => panic!("{encoding:?} bomb: {other:?}"),
+        }
+        let declared_true = EncodedImage {
+            encoding,
+            width: 20000,
+            height: 20000,
+            data,
+        };
+        assert!(
+            matches!(
+                navi_vision::decode(&declared_true, &limits),
+                Err(VisionError::Image(navi_domain::ImageError::TooLarge { .. }))
+            ),
+            "{encoding:?} bomb declared at its true size"
+        );
+    }
+}
+
+#[test]
+fn decode_refuses_mislabelled_truncated_and_tiny_images() {
+    let limits = ImageLimits::default();
+    let img = gradient(64, 48);
+    let png = navi_vision::encode_png(&img).expect("png");
+    let jpg = navi_vision::encode_jpeg(&img, 90).expect("jpeg");
+    let cases = [
+        (
+            "png labelled jpeg",
+            EncodedImage {
+                encoding: ImageEncoding::Jpeg,
+                ..png.clone()
+            },
+            "not Jpeg",
+        ),
+        (
+            "jpeg labelled png",
+            EncodedImage {
+                encoding: ImageEncoding::Png,
+                ..jpg.clone()
+            },
+            "not Png",
+        ),
+        (
+            "jpeg cut in half",
+            EncodedImage {
+                data: jpg.data[..jpg.data.len() / 2].to_vec(),
+                ..jpg.clone()
+            },
+            "truncated",
+        ),
+        (
+            "png cut in half",
+            EncodedImage {
+                data: png.data[..png.data.len() / 2].to_vec(),
+                ..png.clone()
+            },
+            "truncated",
+        ),
+        (
+            "1x1",
+            EncodedImage::from_rgb(RgbImage::new(1, 1, vec![0; 3]).expect("1x1")),
+            "smaller than the 16x16 minimum",
+        ),
+    ];
+    for (name, image, expected) in cases {
+        let err = navi_vision::decode(&image, &limits).expect_err(name);
+        assert!(err.to_string().contains(expected), "{name}: {err}");
+    }
+}
