@@ -69,6 +69,19 @@ pub fn status(code: ErrorCode, detail_code: &str, message: impl Into<String>) ->
     tonic::Status::with_details(code.grpc(), message, detail.encode_to_vec().into())
 }
 
+/// Longest client string, in characters, that an error message repeats.
+pub const ECHO_CHARS: usize = 128;
+
+/// `s` as an error message may repeat it: at most [`ECHO_CHARS`] characters, with
+/// an ellipsis when cut. A status message travels in a header; a client-chosen id of
+/// 100 KB echoed whole makes the status larger than clients accept.
+pub fn echo(s: &str) -> std::borrow::Cow<'_, str> {
+    match s.char_indices().nth(ECHO_CHARS) {
+        None => std::borrow::Cow::Borrowed(s),
+        Some((cut, _)) => std::borrow::Cow::Owned(format!("{}...", &s[..cut])),
+    }
+}
+
 /// The [`ErrorDetail`] of a status made by [`status`], if any.
 pub fn detail_of(status: &tonic::Status) -> Option<ErrorDetail> {
     ErrorDetail::decode(status.details())
@@ -79,6 +92,17 @@ pub fn detail_of(status: &tonic::Status) -> Option<ErrorDetail> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn echo_bounds_client_strings() {
+        assert_eq!(echo("short"), "short");
+        let exact = "x".repeat(ECHO_CHARS);
+        assert_eq!(echo(&exact), exact.as_str());
+        let long = "\u{e9}".repeat(100_000);
+        let e = echo(&long);
+        assert_eq!(e.chars().count(), ECHO_CHARS + 3);
+        assert!(e.ends_with("..."));
+    }
 
     #[test]
     fn detail_round_trips() {

@@ -14,6 +14,6 @@ pub mod secret;
 pub mod telemetry;
 
 pub use config::{ConfigError, EnvSource, GlobalConfig, Section, ServerConfig};
-pub use error::{ErrorCode, status};
+pub use error::{ErrorCode, echo, status};
 pub use runner::{ServeError, serve, shutdown_signal};
 pub use secret::Secret;
