@@ -38,11 +38,3 @@ pub enum VisionError {
     #[error("opencv: {0}")]
     OpenCv(#[from] opencv::Error),
 }
-
-impl VisionError {
-    /// Whether the fault is ours (an OpenCV call failing on an image that passed
-    /// validation) rather than the client's. Its text must not reach a client.
-    pub fn is_internal(&self) -> bool {
-        matches!(self, VisionError::OpenCv(_))
-    }
-}

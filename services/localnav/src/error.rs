@@ -58,6 +58,11 @@ impl LocalNavError {
                 (ErrorCode::FailedPrecondition, "policy_unavailable")
             }
             LocalNavError::Busy { .. } => (ErrorCode::ResourceExhausted, "too_many_segments"),
+            LocalNavError::OpenCv(e) => {
+                // OpenCV's text (assertions, source lines) is for our logs only.
+                tracing::error!(error = %e, "opencv failed");
+                return status(ErrorCode::Internal, "internal", "image processing failed");
+            }
             _ => (ErrorCode::Internal, "internal"),
         };
         status(code, detail, self.to_string())

@@ -246,6 +246,12 @@ async fn malformed_input_is_invalid_argument() {
             "larger than",
         ),
         (
+            // Issue 18: tiny frames are the client's fault, refused before any resize.
+            "1x1 start",
+            start(noise_image(1, 1, 3), [0.0, 0.0], params(5)),
+            "smaller than the 16x16 minimum",
+        ),
+        (
             "point outside",
             start(view.clone(), [224.0, 10.0], params(5)),
             "outside",

@@ -288,7 +288,14 @@ async fn decode_frame(
     let rgb = tokio::task::spawn_blocking(move || navi_vision::decode(&enc, &limits))
         .await
         .map_err(|e| Status::internal(e.to_string()))?
-        .map_err(|e| Status::invalid_argument(format!("frame: {e}")))?;
+        .map_err(|e| match e {
+            navi_vision::VisionError::OpenCv(e) => {
+                // OpenCV's text (assertions, source lines) is for our logs only.
+                tracing::error!(error = %e, "opencv failed on a robot frame");
+                Status::internal("image processing failed")
+            }
+            e => Status::invalid_argument(format!("frame: {e}")),
+        })?;
     Ok(v1::Image::from(navi_domain::EncodedImage::from_rgb(rgb)))
 }
 

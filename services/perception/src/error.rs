@@ -49,7 +49,8 @@ impl PerceptionError {
     pub fn image(field: impl Into<String>, e: navi_vision::VisionError) -> Self {
         use navi_domain::ImageError;
         use navi_vision::VisionError;
-        match &e {
+        match e {
+            VisionError::OpenCv(e) => PerceptionError::OpenCv(e),
             VisionError::Image(
                 ImageError::TooLarge { .. } | ImageError::PayloadTooLarge { .. },
             ) => Self::too_large(field, e.to_string()),
@@ -86,6 +87,11 @@ impl PerceptionError {
             ),
             PerceptionError::Model(_) => {
                 status(ErrorCode::Internal, "model_failed", self.to_string())
+            }
+            PerceptionError::OpenCv(e) => {
+                // OpenCV's text (assertions, source lines) is for our logs only.
+                tracing::error!(error = %e, "opencv failed");
+                status(ErrorCode::Internal, "internal", "image processing failed")
             }
             _ => status(ErrorCode::Internal, "internal", self.to_string()),
         }

@@ -363,6 +363,13 @@ async fn bad_images_and_requests_are_refused_with_clear_errors() {
             "decodes to 32x32",
         ),
         (
+            // Issue 18: tiny frames are the client's fault, refused before any resize.
+            "1x1",
+            raw(1, 1, vec![0; 3]),
+            "invalid_argument",
+            "smaller than the 16x16 minimum",
+        ),
+        (
             "zero-sized",
             v1::Image {
                 encoding: v1::ImageEncoding::RawRgb8 as i32,

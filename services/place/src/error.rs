@@ -35,6 +35,18 @@ impl PlaceError {
         }
     }
 
+    /// An image at `field` that failed validation or decoding: the client's fault,
+    /// unless OpenCV itself failed.
+    pub fn image(field: impl Into<String>, e: navi_vision::VisionError) -> Self {
+        match e {
+            navi_vision::VisionError::OpenCv(e) => PlaceError::OpenCv(e),
+            e => PlaceError::Invalid {
+                field: field.into(),
+                reason: e.to_string(),
+            },
+        }
+    }
+
     pub fn to_status(&self) -> tonic::Status {
         match self {
             PlaceError::Invalid { field, reason } => {
@@ -62,6 +74,11 @@ impl PlaceError {
                 self.to_string(),
             ),
             PlaceError::Model(_) => status(ErrorCode::Internal, "model_failed", self.to_string()),
+            PlaceError::OpenCv(e) => {
+                // OpenCV's text (assertions, source lines) is for our logs only.
+                tracing::error!(error = %e, "opencv failed");
+                status(ErrorCode::Internal, "internal", "image processing failed")
+            }
             _ => status(ErrorCode::Internal, "internal", self.to_string()),
         }
     }

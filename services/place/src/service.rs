@@ -222,7 +222,7 @@ impl PlaceService {
             if !seen.insert(&id.0) {
                 return Err(PlaceError::Invalid {
                     field: format!("candidates[{i}].anchor_id"),
-                    reason: format!("duplicate anchor {id}"),
+                    reason: format!("duplicate anchor {}", navi_service::echo(&id.0)),
                 });
             }
             if c.backend != visit.backend || c.views[0].global.len() != dims {
@@ -230,9 +230,9 @@ impl PlaceService {
                     field: format!("candidates[{i}].canonical"),
                     reason: format!(
                         "descriptor from backend {:?} ({} dims) cannot be compared with the visit's {:?} ({dims} dims)",
-                        c.backend,
+                        navi_service::echo(&c.backend),
                         c.views[0].global.len(),
-                        visit.backend
+                        navi_service::echo(&visit.backend)
                     ),
                 });
             }
@@ -290,22 +290,16 @@ impl PlaceService {
         let limits = self.cfg.image_limits;
         let params = self.cfg.match_view;
         self.blocking(move || {
-            let cur = navi_vision::decode(&current, &limits).map_err(|e| PlaceError::Invalid {
-                field: "current".into(),
-                reason: e.to_string(),
-            })?;
+            let cur = navi_vision::decode(&current, &limits)
+                .map_err(|e| PlaceError::image("current", e))?;
             let kfs = keyframes
                 .into_iter()
                 .enumerate()
                 .map(|(i, (index, img, target_point))| {
                     Ok(KeyframeInput {
                         index,
-                        image: navi_vision::decode(&img, &limits).map_err(|e| {
-                            PlaceError::Invalid {
-                                field: format!("keyframes[{i}].image"),
-                                reason: e.to_string(),
-                            }
-                        })?,
+                        image: navi_vision::decode(&img, &limits)
+                            .map_err(|e| PlaceError::image(format!("keyframes[{i}].image"), e))?,
                         target_point,
                     })
                 })

@@ -276,10 +276,8 @@ pub fn decode_scan(scan: &Scan, limits: &ImageLimits) -> Result<Vec<RgbImage>, P
         .iter()
         .enumerate()
         .map(|(i, v)| {
-            navi_vision::decode(&v.image, limits).map_err(|e| PlaceError::Invalid {
-                field: format!("scan.views[{i}].image"),
-                reason: e.to_string(),
-            })
+            navi_vision::decode(&v.image, limits)
+                .map_err(|e| PlaceError::image(format!("scan.views[{i}].image"), e))
         })
         .collect()
 }

@@ -363,3 +363,81 @@ async fn bad_input_is_invalid_argument_naming_the_field() {
         );
     }
 }
+
+fn raw_image(width: u32, height: u32) -> v1::Image {
+    // A checkerboard, so that a frame at the minimum size has texture for ORB.
+    let data = (0..width * height)
+        .flat_map(|i| {
+            let (x, y) = (i % width, i / width);
+            let v = if (x / 4 + y / 4) % 2 == 0 { 30 } else { 220 };
+            [v, v, v]
+        })
+        .collect();
+    v1::Image {
+        encoding: v1::ImageEncoding::RawRgb8 as i32,
+        width,
+        height,
+        data,
+    }
+}
+
+/// Issue 18: a 1x1 view was an OpenCV assertion, answered INTERNAL with OpenCV's
+/// text. Tiny frames are the client's fault, and a frame at the minimum size is
+/// served (or refused as the client's fault), never INTERNAL.
+#[tokio::test]
+async fn a_1x1_image_is_invalid_argument_and_the_minimum_size_is_served() {
+    let mut h = spawn_default().await;
+    let w = world(0);
+    let mut tiny = scan(&w, 3.0, 3.0, 0.0);
+    tiny.views[3].image = Some(raw_image(1, 1));
+    let err = h
+        .client
+        .build_visit(build_request(tiny))
+        .await
+        .expect_err("1x1 view");
+    assert_eq!(err.code(), Code::InvalidArgument, "{err:?}");
+    assert_eq!(field_of(&err), "scan.views[3].image");
+    assert!(
+        err.message().contains("smaller than the 16x16 minimum"),
+        "{}",
+        err.message()
+    );
+
+    let req = v1::MatchViewRequest {
+        current: Some(raw_image(1, 1)),
+        keyframes: vec![v1::Keyframe {
+            index: 0,
+            image: Some(raw_image(64, 48)),
+            target_point: None,
+        }],
+    };
+    let err = h.client.match_view(req).await.expect_err("1x1 current");
+    assert_eq!(err.code(), Code::InvalidArgument, "{err:?}");
+    assert_eq!(field_of(&err), "current");
+
+    let side = navi_vision::MIN_SIDE_PX;
+    let smallest = v1::Scan {
+        views: (0..6)
+            .map(|i| v1::View {
+                image: Some(raw_image(side, side)),
+                yaw_in_scan_deg: 60.0 * f64::from(i),
+            })
+            .collect(),
+    };
+    match h.client.build_visit(build_request(smallest)).await {
+        Ok(_) => {}
+        Err(e) => assert_eq!(e.code(), Code::InvalidArgument, "{e:?}"),
+    }
+    let req = v1::MatchViewRequest {
+        current: Some(raw_image(side, side)),
+        keyframes: vec![v1::Keyframe {
+            index: 0,
+            image: Some(raw_image(side, side)),
+            target_point: None,
+        }],
+    };
+    match h.client.match_view(req).await {
+        Ok(_) => {}
+        Err(e) => assert_eq!(e.code(), Code::InvalidArgument, "{e:?}"),
+    }
+}
