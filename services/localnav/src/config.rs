@@ -23,6 +23,9 @@ pub struct LocalNavConfig {
     pub max_timeout: Duration,
     /// Time a new stream may take to send its SegmentStart.
     pub start_timeout: Duration,
+    /// Time a running segment waits for the client's next frame after a reply; then
+    /// the stream ends DEADLINE_EXCEEDED and frees its slot.
+    pub idle_timeout: Duration,
     /// Servo heading tolerance when the start leaves `align_tolerance_deg` at 0.
     pub align_tolerance_deg: f64,
     /// Bounds on every image a client sends.
@@ -44,8 +47,9 @@ impl Default for LocalNavConfig {
             default_max_steps: 150,
             max_steps_limit: 2000,
             default_timeout: Duration::from_secs(120),
-            max_timeout: Duration::from_secs(1800),
+            max_timeout: Duration::from_secs(600),
             start_timeout: Duration::from_secs(30),
+            idle_timeout: Duration::from_secs(30),
             align_tolerance_deg: 6.0,
             image_limits: ImageLimits {
                 max_width: 2048,
@@ -76,6 +80,7 @@ impl LocalNavConfig {
             default_timeout: s.millis("DEFAULT_TIMEOUT_MS", d.default_timeout)?,
             max_timeout: s.millis("MAX_TIMEOUT_MS", d.max_timeout)?,
             start_timeout: s.millis("START_TIMEOUT_MS", d.start_timeout)?,
+            idle_timeout: s.millis("IDLE_TIMEOUT_MS", d.idle_timeout)?,
             align_tolerance_deg: s.bounded(
                 "ALIGN_TOLERANCE_DEG",
                 d.align_tolerance_deg,
@@ -122,6 +127,13 @@ impl LocalNavConfig {
                 "a positive value of at most NAVI_LOCALNAV_MAX_TIMEOUT_MS",
             ));
         }
+        if cfg.idle_timeout.is_zero() {
+            return Err(invalid(
+                "NAVI_LOCALNAV_IDLE_TIMEOUT_MS",
+                "0".into(),
+                "a positive value",
+            ));
+        }
         if cfg.tracker.min_features > cfg.tracker.max_features {
             return Err(invalid(
                 "NAVI_LOCALNAV_TRACK_MIN_FEATURES",
@@ -144,6 +156,7 @@ mod tests {
             ("NAVI_LOCALNAV_ALIGN_TOLERANCE_DEG", "90"),
             ("NAVI_LOCALNAV_DEFAULT_MAX_STEPS", "5000"),
             ("NAVI_LOCALNAV_DEFAULT_TIMEOUT_MS", "0"),
+            ("NAVI_LOCALNAV_IDLE_TIMEOUT_MS", "0"),
             ("NAVI_LOCALNAV_TRACK_FB_MAX_PX", "x"),
             ("NAVI_LOCALNAV_WORKRES", "2"),
         ] {

@@ -193,12 +193,36 @@ async fn blocking<T: Send + 'static>(
     .map_err(|e| LocalNavError::Worker(e.to_string()))
 }
 
+/// The status that ends a stream whose next client message could not be read, or
+/// `None` when the client cancelled (nobody is listening). Ending with OK here told a
+/// client that a segment had ended without Arrival or Failure.
+fn inbound_error(e: &Status) -> Option<Status> {
+    tracing::debug!(code = ?e.code(), error = %e.message(), "segment message unreadable");
+    match e.code() {
+        tonic::Code::Cancelled => None,
+        // tonic's answer to a message over the server's receive limit.
+        tonic::Code::OutOfRange | tonic::Code::ResourceExhausted => Some(navi_service::status(
+            navi_service::ErrorCode::ResourceExhausted,
+            "message_too_large",
+            "a segment message is larger than the server accepts",
+        )),
+        _ => Some(navi_service::status(
+            navi_service::ErrorCode::InvalidArgument,
+            "undecodable_message",
+            "a segment message cannot be decoded",
+        )),
+    }
+}
+
 fn decode(
     img: &navi_domain::EncodedImage,
     limits: &ImageLimits,
     field: &'static str,
 ) -> Result<navi_domain::RgbImage, LocalNavError> {
-    navi_vision::decode(img, limits).map_err(|source| LocalNavError::InvalidImage { field, source })
+    navi_vision::decode(img, limits).map_err(|source| match source {
+        navi_vision::VisionError::OpenCv(e) => LocalNavError::OpenCv(e),
+        source => LocalNavError::InvalidImage { field, source },
+    })
 }
 
 fn begin(
@@ -323,7 +347,8 @@ async fn next_response(mut st: StreamState) -> Option<(Item, StreamState)> {
                     return Some((Err(e), st));
                 }
                 // The client went away or closed before starting: nothing to do.
-                Ok(None) | Ok(Some(Err(_))) => return None,
+                Ok(None) => return None,
+                Ok(Some(Err(e))) => return inbound_error(&e).map(|e| (Err(e), st)),
                 Ok(Some(Ok(msg))) => msg,
             };
             let req = match Request::try_from(msg) {
@@ -362,8 +387,23 @@ async fn next_response(mut st: StreamState) -> Option<(Item, StreamState)> {
             mut session,
             deadline,
         } => {
-            let next = tokio::time::timeout_at(deadline, st.inbound.next()).await;
+            // The client owes the next frame within the idle timeout: a stream that
+            // sends a start and then nothing must not hold its slot for the whole
+            // segment timeout.
+            let idle = st.inner.cfg.idle_timeout;
+            let idle_deadline = Instant::now() + idle;
+            let next =
+                tokio::time::timeout_at(deadline.min(idle_deadline), st.inbound.next()).await;
             let msg = match next {
+                Err(_) if idle_deadline < deadline => {
+                    tracing::debug!(steps = session.actions().len(), "segment client idle");
+                    let e = navi_service::status(
+                        navi_service::ErrorCode::DeadlineExceeded,
+                        "idle_timeout",
+                        format!("no frame within {} ms of the last reply", idle.as_millis()),
+                    );
+                    return Some((Err(e), st));
+                }
                 Err(_) => {
                     let reply = session.fail(
                         FailureReason::Timeout,
@@ -377,10 +417,11 @@ async fn next_response(mut st: StreamState) -> Option<(Item, StreamState)> {
                     }
                     return Some((Ok(reply.into()), st));
                 }
-                Ok(None) | Ok(Some(Err(_))) => {
+                Ok(None) => {
                     tracing::debug!(steps = session.actions().len(), "client left the segment");
                     return None;
                 }
+                Ok(Some(Err(e))) => return inbound_error(&e).map(|e| (Err(e), st)),
                 Ok(Some(Ok(msg))) => msg,
             };
             let frame = match Request::try_from(msg) {

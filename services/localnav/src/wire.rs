@@ -121,7 +121,10 @@ impl PolicyKind {
             "vint" => Ok(PolicyKind::Vint),
             other => Err(LocalNavError::invalid(
                 "params.policy",
-                format!("unknown policy {other:?} (servo, vint)"),
+                format!(
+                    "unknown policy {:?} (servo, vint)",
+                    navi_service::echo(other)
+                ),
             )),
         }
     }
