@@ -63,7 +63,22 @@ pub struct Page {
 }
 
 pub fn parse_id(id: &str, what: &str) -> Result<Uuid, MissionsError> {
-    Uuid::parse_str(id).map_err(|_| MissionsError::NotFound(format!("{what} {id}")))
+    Uuid::parse_str(id)
+        .map_err(|_| MissionsError::NotFound(format!("{what} {}", navi_service::echo(id))))
+}
+
+/// Refuses client text that cannot be stored or shown: NUL (Postgres refuses 0x00 in
+/// text, which made these a 500) and every other control character, except newline
+/// and tab in `free_form` text. The error names the field.
+pub fn check_text(field: &str, text: &str, free_form: bool) -> Result<(), MissionsError> {
+    let allowed = |c: char| free_form && (c == '\n' || c == '\t');
+    match text.chars().find(|&c| c.is_control() && !allowed(c)) {
+        None => Ok(()),
+        Some(c) => Err(MissionsError::Invalid(format!(
+            "{field} must not contain control characters (found U+{:04X})",
+            u32::from(c)
+        ))),
+    }
 }
 
 impl Api {
@@ -78,11 +93,18 @@ impl Api {
         idempotency_key: Option<&str>,
     ) -> Result<(Mission, bool), MissionsError> {
         p.require(scope::WRITE)?;
+        check_text("robot", &req.robot, false)?;
+        check_text("instruction", &req.instruction, true)?;
+        if let Some(k) = idempotency_key {
+            check_text("Idempotency-Key", k, false)?;
+        }
         let robot = self
             .store
             .robot(p.tenant, &req.robot)
             .await?
-            .ok_or_else(|| MissionsError::NotFound(format!("robot {}", req.robot)))?;
+            .ok_or_else(|| {
+                MissionsError::NotFound(format!("robot {}", navi_service::echo(&req.robot)))
+            })?;
         let s = self
             .store
             .submit(
@@ -197,19 +219,25 @@ impl Api {
         p.require(scope::READ)?;
         let robot = match robot.filter(|r| !r.is_empty()) {
             None => None,
-            Some(r) => Some(
-                self.store
-                    .robot(p.tenant, r)
-                    .await?
-                    .ok_or_else(|| MissionsError::NotFound(format!("robot {r}")))?
-                    .id,
-            ),
+            Some(r) => {
+                check_text("robot", r, false)?;
+                Some(
+                    self.store
+                        .robot(p.tenant, r)
+                        .await?
+                        .ok_or_else(|| {
+                            MissionsError::NotFound(format!("robot {}", navi_service::echo(r)))
+                        })?
+                        .id,
+                )
+            }
         };
         let state = match state.filter(|s| !s.is_empty()) {
             None => None,
             Some(s) => Some(MissionState::parse(s).ok_or_else(|| {
                 MissionsError::Invalid(format!(
-                    "state must be one of queued, dispatched, running, paused, succeeded, failed, cancelled; not {s}"
+                    "state must be one of queued, dispatched, running, paused, succeeded, failed, cancelled; not {}",
+                    navi_service::echo(s)
                 ))
             })?),
         };
@@ -284,6 +312,7 @@ impl Api {
         name: &str,
     ) -> Result<RegisteredRobot, MissionsError> {
         p.require(scope::ROBOTS)?;
+        check_text("name", name, false)?;
         let credential = crate::auth::new_robot_credential();
         let c = credential.clone();
         let hash = tokio::task::spawn_blocking(move || crate::auth::hash_secret(&c))
@@ -307,6 +336,22 @@ impl Api {
         label: &str,
     ) -> Result<CreatedKey, MissionsError> {
         p.require(scope::KEYS)?;
+        check_text("label", label, false)?;
+        for s in &scopes {
+            if !scope::ALL.contains(&s.as_str()) {
+                return Err(MissionsError::Invalid(format!(
+                    "scopes: unknown scope {}",
+                    navi_service::echo(s)
+                )));
+            }
+        }
+        // A key can grant only what it holds: `keys:admin` alone must not mint a key
+        // that submits missions.
+        if let Some(s) = scopes.iter().find(|s| !p.scopes.contains(s)) {
+            return Err(MissionsError::Forbidden(format!(
+                "a key can grant only scopes it holds; it lacks {s}"
+            )));
+        }
         let key = crate::auth::create_key(&self.store, p.tenant, &scopes, label).await?;
         let key_id = crate::auth::parse_key(&key)
             .map(|(i, _)| i.to_string())
@@ -323,8 +368,12 @@ impl Api {
 
     pub async fn revoke_key(&self, p: &Principal, key_id: &str) -> Result<(), MissionsError> {
         p.require(scope::KEYS)?;
+        check_text("key id", key_id, false)?;
         if !self.store.revoke_key(p.tenant, key_id).await? {
-            return Err(MissionsError::NotFound(format!("key {key_id}")));
+            return Err(MissionsError::NotFound(format!(
+                "key {}",
+                navi_service::echo(key_id)
+            )));
         }
         self.auth.forget(key_id);
         self.store

@@ -184,9 +184,11 @@ impl Authenticator {
                 "a valid `Authorization: Bearer navi_...` key is required".into(),
             )
         };
+        // The scheme is case-insensitive (RFC 7235 section 2.1): `bearer` is `Bearer`.
         let key = header
-            .and_then(|h| h.strip_prefix("Bearer "))
-            .map(str::trim)
+            .and_then(|h| h.trim_start().split_once(' '))
+            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+            .map(|(_, key)| key.trim())
             .ok_or_else(unauth)?;
         let (id, secret) = parse_key(key).ok_or_else(unauth)?;
         let cached = {
@@ -289,7 +291,10 @@ pub async fn create_key(
 ) -> Result<String, MissionsError> {
     for s in scopes {
         if !scope::ALL.contains(&s.as_str()) {
-            return Err(MissionsError::Invalid(format!("unknown scope {s}")));
+            return Err(MissionsError::Invalid(format!(
+                "scopes: unknown scope {}",
+                navi_service::echo(s)
+            )));
         }
     }
     if scopes.is_empty() {

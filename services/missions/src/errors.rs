@@ -17,6 +17,10 @@ pub enum MissionsError {
     NotFound(String),
     #[error("{0}")]
     Conflict(String),
+    /// An Idempotency-Key reused with a different request (REST 422, as the IETF
+    /// idempotency-key draft says for a mismatched payload).
+    #[error("{0}")]
+    IdempotencyMismatch(String),
     #[error("{0}")]
     TooLarge(String),
     #[error("{0}")]
@@ -39,6 +43,9 @@ impl MissionsError {
             MissionsError::Forbidden(_) => (ErrorCode::PermissionDenied, "missing_scope"),
             MissionsError::NotFound(_) => (ErrorCode::NotFound, "not_found"),
             MissionsError::Conflict(_) => (ErrorCode::AlreadyExists, "conflict"),
+            MissionsError::IdempotencyMismatch(_) => {
+                (ErrorCode::FailedPrecondition, "idempotency_key_reused")
+            }
             MissionsError::TooLarge(_) => (ErrorCode::PayloadTooLarge, "payload_too_large"),
             MissionsError::RateLimited(_) => (ErrorCode::ResourceExhausted, "rate_limited"),
             MissionsError::LinkLost => (ErrorCode::Unavailable, "robot_link_lost"),
@@ -87,7 +94,11 @@ impl IntoResponse for MissionsError {
         if code == ErrorCode::Internal {
             tracing::error!(error = %self, "missions internal error");
         }
-        let mut r = problem(code.http_status(), detail, &self.public_message());
+        let http_status = match self {
+            MissionsError::IdempotencyMismatch(_) => http::StatusCode::UNPROCESSABLE_ENTITY,
+            _ => code.http_status(),
+        };
+        let mut r = problem(http_status, detail, &self.public_message());
         if let MissionsError::RateLimited(_) = self {
             r.headers_mut().insert(
                 http::header::RETRY_AFTER,

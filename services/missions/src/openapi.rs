@@ -222,11 +222,22 @@ pub fn document() -> Value {
                 json!({"description": "the mission an earlier request with the same Idempotency-Key created",
                        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Mission"}}}}),
             );
+            responses.insert(
+                "422".into(),
+                problem_response(
+                    "the Idempotency-Key was already used with a different request (code idempotency_key_reused)",
+                ),
+            );
         }
         if r.authenticated {
             responses.insert("400".into(), problem_response("malformed request"));
             responses.insert("401".into(), problem_response("missing or invalid API key"));
-            responses.insert("403".into(), problem_response("the key lacks the scope"));
+            let forbidden = if r.operation_id == "createKey" {
+                "the key lacks keys:admin, or a scope it asks to grant (a key grants only scopes it holds)"
+            } else {
+                "the key lacks the scope"
+            };
+            responses.insert("403".into(), problem_response(forbidden));
             responses.insert(
                 "404".into(),
                 problem_response("no such resource in the caller's tenant"),

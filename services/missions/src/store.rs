@@ -331,9 +331,9 @@ impl MissionStore {
         name: &str,
         credential_hash: &str,
     ) -> Result<Uuid, MissionsError> {
-        if name.is_empty() || name.len() > limits::NAME_BYTES {
+        if name.trim().is_empty() || name.len() > limits::NAME_BYTES {
             return Err(MissionsError::Invalid(
-                "robot name must be 1..=128 bytes".into(),
+                "name: a robot name must be 1..=128 bytes and not blank".into(),
             ));
         }
         let id = Uuid::new_v4();
@@ -451,13 +451,28 @@ impl MissionStore {
                 (id, true)
             }
             None => {
-                let existing: Uuid = sqlx::query_scalar(
-                    "SELECT id FROM missions WHERE tenant_id = $1 AND idempotency_key = $2",
+                let (existing, robot_id, prev_instruction, prev_params): (
+                    Uuid,
+                    Uuid,
+                    String,
+                    serde_json::Value,
+                ) = sqlx::query_as(
+                    "SELECT id, robot_id, instruction, parameters FROM missions \
+                     WHERE tenant_id = $1 AND idempotency_key = $2",
                 )
                 .bind(tenant)
                 .bind(idempotency_key)
                 .fetch_one(&mut *tx)
                 .await?;
+                // A retry repeats its request; a different request under the same key
+                // is a client bug, and answering with the first mission would drop
+                // the new instruction silently.
+                if robot_id != robot.id || prev_instruction != instruction || prev_params != params
+                {
+                    return Err(MissionsError::IdempotencyMismatch(
+                        "the Idempotency-Key was already used with a different request".into(),
+                    ));
+                }
                 (existing, false)
             }
         };
