@@ -168,7 +168,8 @@ impl Registry {
                 PerceptionError::invalid(
                     "backend",
                     format!(
-                        "unknown backend {wanted:?} (this server has: {})",
+                        "unknown backend {:?} (this server has: {})",
+                        navi_service::echo(wanted),
                         self.names().join(", ")
                     ),
                 )
