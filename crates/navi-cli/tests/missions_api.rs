@@ -757,8 +757,10 @@ async fn a_queued_mission_survives_a_restart_and_runs() {
     .await;
     let key = h.tenant("acme").await;
     let (id, cred) = h.register_robot(&key, "r1").await;
+    // A retry repeats its request: the same key with another body is 422.
+    let body = serde_json::json!({"robot": "r1", "instruction": "walk to the sofa and stop", "parameters": quick_params(40)});
     let m: serde_json::Value = h
-        .submit(&key, serde_json::json!({"robot": "r1", "instruction": "walk to the sofa and stop", "parameters": quick_params(40)}), Some("before-restart"))
+        .submit(&key, body.clone(), Some("before-restart"))
         .await
         .json()
         .await
@@ -768,11 +770,7 @@ async fn a_queued_mission_survives_a_restart_and_runs() {
     let h = start(db, cluster, MissionsConfig::default()).await;
     assert_eq!(h.mission(&key, &mid).await["state"], "queued");
     let again: serde_json::Value = h
-        .submit(
-            &key,
-            serde_json::json!({"robot": "r1", "instruction": "walk to the sofa and stop"}),
-            Some("before-restart"),
-        )
+        .submit(&key, body, Some("before-restart"))
         .await
         .json()
         .await
