@@ -608,8 +608,9 @@ struct Np {
 
 fn kind_of(words: &[&str]) -> Kind {
     let head = words.last().copied().unwrap_or("");
-    // "storeroom", "playroom", "mudroom": an English compound in -room is a room.
-    let compound_room = head.len() > 4 && head.ends_with("room");
+    // "storeroom", "playroom", "mudroom": an English compound in -room is a room
+    // (three letters or more before it: not "broom", "groom").
+    let compound_room = head.len() >= 7 && head.ends_with("room");
     if words.ends_with(&["entrance", "hall"]) || ROOM_HEADS.contains(&head) || compound_room {
         Kind::Room
     } else if PORTAL_HEADS.contains(&head) {
