@@ -7,6 +7,7 @@ use common::*;
 use futures::StreamExt;
 use navi_domain::{FailureReason, SegmentOutcome};
 use navi_localnav::eval::TargetKind;
+use navi_localnav::service::SegmentStream;
 use navi_localnav::wire::Reply;
 use navi_localnav::{LocalNavConfig, LocalNavService};
 use navi_proto::v1;
@@ -17,19 +18,23 @@ fn reply(r: Option<Result<v1::SegmentResponse, tonic::Status>>) -> Reply {
     Reply::try_from(r.expect("response").expect("ok")).expect("valid")
 }
 
-#[tokio::test(start_paused = true)]
-async fn a_segment_that_runs_out_of_time_ends_with_timeout() {
-    let svc = LocalNavService::new(LocalNavConfig::default()).expect("service");
-    let (mut body, target) = scene(world(301), TargetKind::Floor, 1);
+/// Starts a segment toward a floor target in world `seed` with `timeout_ms`: the
+/// client's sender (the stream lives while it does) and the service's replies.
+async fn started(
+    svc: &LocalNavService,
+    seed: u64,
+    timeout_ms: u32,
+) -> (tokio::sync::mpsc::Sender<v1::SegmentRequest>, SegmentStream) {
+    let (mut body, target) = scene(world(seed), TargetKind::Floor, 1);
     let mut p = params(100);
-    p.timeout_ms = 5_000;
+    p.timeout_ms = timeout_ms;
     let s = start(
         body.view(),
         [target.pixel[0] as f32, target.pixel[1] as f32],
         p,
     );
     let (tx, rx) = tokio::sync::mpsc::channel(2);
-    let mut out = svc
+    let out = svc
         .drive(tokio_stream::wrappers::ReceiverStream::new(rx).map(Ok::<_, tonic::Status>))
         .expect("admitted");
     tx.send(v1::SegmentRequest {
@@ -37,6 +42,13 @@ async fn a_segment_that_runs_out_of_time_ends_with_timeout() {
     })
     .await
     .expect("send");
+    (tx, out)
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_segment_that_runs_out_of_time_ends_with_timeout() {
+    let svc = LocalNavService::new(LocalNavConfig::default()).expect("service");
+    let (_tx, mut out) = started(&svc, 301, 5_000).await;
     let t0 = Instant::now();
     assert!(matches!(reply(out.next().await), Reply::Command(_)));
     // The client never sends a frame.
@@ -83,23 +95,7 @@ async fn an_idle_segment_ends_deadline_exceeded_and_frees_its_slot() {
         ..LocalNavConfig::default()
     })
     .expect("service");
-    let (mut body, target) = scene(world(302), TargetKind::Floor, 1);
-    let mut p = params(100);
-    p.timeout_ms = 1_800_000;
-    let s = start(
-        body.view(),
-        [target.pixel[0] as f32, target.pixel[1] as f32],
-        p,
-    );
-    let (tx, rx) = tokio::sync::mpsc::channel(2);
-    let mut out = svc
-        .drive(tokio_stream::wrappers::ReceiverStream::new(rx).map(Ok::<_, tonic::Status>))
-        .expect("admitted");
-    tx.send(v1::SegmentRequest {
-        msg: Some(v1::segment_request::Msg::Start(s)),
-    })
-    .await
-    .expect("send");
+    let (tx, mut out) = started(&svc, 302, 1_800_000).await;
     assert!(matches!(reply(out.next().await), Reply::Command(_)));
     // The one slot is taken.
     let (_tx2, rx2) = tokio::sync::mpsc::channel::<v1::SegmentRequest>(1);
