@@ -1127,19 +1127,56 @@ fn is_bad_answer(status: &tonic::Status) -> bool {
         && navi_service::error::detail_of(status).is_some_and(|d| d.code.starts_with("vlm_"))
 }
 
-/// VerifyProgress on a visit. A bad answer is UNCERTAIN for this cycle (recorded as
-/// a fallback decision), never the end of the episode.
-#[allow(clippy::too_many_arguments)]
+/// The stop a sub-goal is verified at: how it was associated, its scan, and the
+/// recent cycle history the backbone reads.
+#[derive(Clone, Copy)]
+struct Stop<'a> {
+    kind: v1::AssociationKind,
+    scan: &'a v1::Scan,
+    history: &'a [String],
+}
+
+/// How a verdict goes into the cycle log: the decision's kind ("verify",
+/// "lookahead") and what its rationale is prefixed with (empty: nothing).
+struct Note {
+    label: &'static str,
+    context: String,
+}
+
+/// VerifyProgress on a visit, recorded as a decision. A bad answer is UNCERTAIN for
+/// this cycle (recorded as a fallback decision), never the end of the episode.
 async fn verify_here(
     services: &mut Services,
     cfg: &AgentConfig,
     sub_goal: &v1::SubGoal,
-    kind: v1::AssociationKind,
-    scan: &v1::Scan,
-    history: &[String],
+    at: &Stop<'_>,
+    note: Note,
     log: &mut CycleLog,
     out: &mut EpisodeOutcome,
 ) -> Result<(navi_domain::Verdict, String), AgentError> {
+    let (v, why) = ask_verify(services, cfg, sub_goal, at, log, out).await?;
+    let rationale = if note.context.is_empty() {
+        why.clone()
+    } else {
+        format!("{}: {why}", note.context)
+    };
+    log.decide(note.label, format!("{v:?}").to_lowercase(), rationale);
+    Ok((v, why))
+}
+
+async fn ask_verify(
+    services: &mut Services,
+    cfg: &AgentConfig,
+    sub_goal: &v1::SubGoal,
+    at: &Stop<'_>,
+    log: &mut CycleLog,
+    out: &mut EpisodeOutcome,
+) -> Result<(navi_domain::Verdict, String), AgentError> {
+    let Stop {
+        kind,
+        scan,
+        history,
+    } = *at;
     let reply = services
         .reasoning
         .verify_progress(v1::VerifyProgressRequest {
@@ -1574,25 +1611,23 @@ pub async fn run_episode_with(
         mem.log.time("anchor", t, 0);
         let t = Instant::now();
         // VerifyProgress
-        let (v, rationale) = verify_here(
-            services,
-            cfg,
-            sub_goal,
+        let at = Stop {
             kind,
-            &current_scan,
-            &history,
-            &mut mem.log,
-            &mut out,
-        )
-        .await?;
+            scan: &current_scan,
+            history: &history,
+        };
+        let note = Note {
+            label: "verify",
+            context: String::new(),
+        };
+        let (v, rationale) =
+            verify_here(services, cfg, sub_goal, &at, note, &mut mem.log, &mut out).await?;
         mem.log.time("verify", t, 0);
         let line = format!(
             "sub-goal {} view {view} {how} -> {:?} {v:?}: {}",
             sub_goal.index, kind, rationale
         );
         tracing::debug!(decision = %line, "cycle");
-        mem.log
-            .decide("verify", format!("{v:?}").to_lowercase(), rationale.clone());
         out.decisions.push(line.clone());
         history.push(line);
         if history.len() > 8 {
@@ -1604,22 +1639,17 @@ pub async fn run_episode_with(
             && !sub_goal.terminal
             && let Some(last) = sub_goals.last()
         {
-            let (lv, why) = verify_here(
-                services,
-                cfg,
-                last,
+            let at = Stop {
                 kind,
-                &current_scan,
-                &history,
-                &mut mem.log,
-                &mut out,
-            )
-            .await?;
-            mem.log.decide(
-                "lookahead",
-                format!("{lv:?}").to_lowercase(),
-                format!("the terminal sub-goal {} here: {why}", last.index),
-            );
+                scan: &current_scan,
+                history: &history,
+            };
+            let note = Note {
+                label: "lookahead",
+                context: format!("the terminal sub-goal {} here", last.index),
+            };
+            let (lv, why) =
+                verify_here(services, cfg, last, &at, note, &mut mem.log, &mut out).await?;
             if lv == navi_domain::Verdict::Commit {
                 out.decisions.push(format!(
                     "sub-goal {} (terminal) here -> Commit: {why}",
@@ -1646,22 +1676,18 @@ pub async fn run_episode_with(
                     // before spending actions on it.
                     while g < sub_goals.len() && cfg.chain_verify {
                         let next = &sub_goals[g];
-                        let (nv, why) = verify_here(
-                            services,
-                            cfg,
-                            next,
+                        let at = Stop {
                             kind,
-                            &current_scan,
-                            &history,
-                            &mut mem.log,
-                            &mut out,
-                        )
-                        .await?;
-                        mem.log.decide(
-                            "verify",
-                            format!("{nv:?}").to_lowercase(),
-                            format!("on arrival for sub-goal {}: {why}", next.index),
-                        );
+                            scan: &current_scan,
+                            history: &history,
+                        };
+                        let note = Note {
+                            label: "verify",
+                            context: format!("on arrival for sub-goal {}", next.index),
+                        };
+                        let (nv, why) =
+                            verify_here(services, cfg, next, &at, note, &mut mem.log, &mut out)
+                                .await?;
                         if nv != navi_domain::Verdict::Commit {
                             break;
                         }
