@@ -58,8 +58,15 @@ fn print_services(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Variables `navi` reads besides the globals and the sections of the services it
+/// embeds: the operator's API key, the sweep worker's metrics address, and the test
+/// suite's own (`NAVI_TEST_*`, exported by `tools/dev.sh test`).
+const CLI_VARS: [&str; 3] = ["NAVI_API_KEY", "NAVI_WORKER_METRICS_LISTEN", "NAVI_TEST_"];
+
 fn telemetry() -> anyhow::Result<navi_service::telemetry::TelemetryGuard> {
     let src = navi_service::EnvSource::from_process()?;
+    // A misspelt variable fails here, named, instead of being ignored.
+    src.check_known_with(&CLI_VARS)?;
     let global = navi_service::GlobalConfig::from_source(&src)?;
     // Keep the demo quiet unless asked: warnings only by default.
     let global = navi_service::GlobalConfig {

@@ -4,18 +4,24 @@
 
 use std::process::{Command, Stdio};
 
-#[test]
-fn navi_runs_with_an_otlp_endpoint_that_is_down() {
-    let closed = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("port")
-        .port();
+/// `navi`, with none of this process's `NAVI_*` variables.
+fn navi_without_navi_env() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_navi"));
     for (k, _) in std::env::vars() {
         if k.starts_with("NAVI_") {
             c.env_remove(k);
         }
     }
+    c
+}
+
+#[test]
+fn navi_runs_with_an_otlp_endpoint_that_is_down() {
+    let closed = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("port")
+        .port();
+    let mut c = navi_without_navi_env();
     let out = c
         .args(["services", "--json"])
         .env("NAVI_OTLP_ENDPOINT", format!("http://127.0.0.1:{closed}"))
@@ -29,6 +35,33 @@ fn navi_runs_with_an_otlp_endpoint_that_is_down() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert!(v["services"].as_array().is_some_and(|s| !s.is_empty()));
+}
+
+#[test]
+fn navi_rejects_an_unknown_navi_variable_naming_it() {
+    let mut c = navi_without_navi_env();
+    let out = c
+        .args(["services", "--json"])
+        .env("NAVI_OTLP_ENDPIONT", "http://127.0.0.1:4317")
+        .stdin(Stdio::null())
+        .output()
+        .expect("navi services");
+    assert!(!out.status.success(), "a misspelt variable must fail");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("NAVI_OTLP_ENDPIONT"), "{err}");
+    // The test suite's own variables and the CLI's are known.
+    let out = Command::new(env!("CARGO_BIN_EXE_navi"))
+        .args(["services", "--json"])
+        .env("NAVI_TEST_REDIS_URL", "redis://127.0.0.1:6379")
+        .env("NAVI_API_KEY", "nk_x")
+        .stdin(Stdio::null())
+        .output()
+        .expect("navi services");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 mod procs;

@@ -116,8 +116,20 @@ impl EnvSource {
 
     /// Rejects `NAVI_*` variables that are neither global nor in a known section.
     pub fn check_known(&self) -> Result<(), ConfigError> {
+        self.check_known_with(&[])
+    }
+
+    /// [`check_known`](EnvSource::check_known) for a binary that also reads `extra`
+    /// variables of its own; an entry ending in `_` admits every variable it
+    /// prefixes.
+    pub fn check_known_with(&self, extra: &[&str]) -> Result<(), ConfigError> {
+        let own = |var: &str| {
+            extra
+                .iter()
+                .any(|e| var == *e || (e.ends_with('_') && var.starts_with(e)))
+        };
         for var in self.vars.keys() {
-            if GLOBALS.contains(&var.as_str()) {
+            if GLOBALS.contains(&var.as_str()) || own(var) {
                 continue;
             }
             let rest = &var["NAVI_".len()..];
@@ -128,8 +140,9 @@ impl EnvSource {
                 return Err(ConfigError::Unknown {
                     var: var.clone(),
                     hint: format!(
-                        " (globals: {}; sections: NAVI_<{}>_*)",
+                        " (globals: {}{}; sections: NAVI_<{}>_*)",
                         GLOBALS.join(", "),
+                        extra.iter().map(|e| format!(", {e}")).collect::<String>(),
                         SECTIONS.join("|")
                     ),
                 });
@@ -473,6 +486,18 @@ mod tests {
             .check_known()
             .expect_err("unknown");
         assert!(err.to_string().contains("NAVI_LOGS"));
+    }
+
+    #[test]
+    fn a_binary_may_name_its_own_extra_variables() {
+        let s = src(&[("NAVI_API_KEY", "k"), ("NAVI_TEST_REDIS_URL", "redis://r")]);
+        assert!(s.check_known_with(&["NAVI_API_KEY", "NAVI_TEST_"]).is_ok());
+        let err = s.check_known_with(&["NAVI_TEST_"]).expect_err("api key");
+        assert!(err.to_string().contains("NAVI_API_KEY"), "{err}");
+        let err = src(&[("NAVI_API_KEYS", "k")])
+            .check_known_with(&["NAVI_API_KEY"])
+            .expect_err("a near miss is not the variable");
+        assert!(err.to_string().contains("NAVI_API_KEYS"), "{err}");
     }
 
     #[test]
