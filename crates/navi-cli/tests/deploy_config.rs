@@ -1274,3 +1274,12 @@ async fn keda_query_counts_the_jobs_that_need_a_worker() {
     drop(store);
     db.drop_database().await.expect("drop");
 }
+
+/// navi-rules hands every view reasoning accepted to perception: a view reasoning
+/// accepts and perception refuses would fail deep inside a call instead of at the
+/// edge, so the two services' image limits are the same.
+#[test]
+fn reasoning_accepts_no_larger_image_than_perception() {
+    let perception = navi_perception::PerceptionConfig::default().image_limits;
+    assert_eq!(navi_reasoning::service::IMAGE_LIMITS, perception);
+}

@@ -39,8 +39,21 @@ impl PerceptionEvidence {
     }
 }
 
+/// Perception refusing the request's own images (undecodable, mislabelled, too
+/// large) is the caller's mistake and the same request will be refused again, so it
+/// is INVALID_ARGUMENT; anything else is perception being unavailable (retryable).
+/// Only the status code and message travel on, never its details or metadata.
 fn perception_error(what: &str, status: tonic::Status) -> ReasoningError {
-    ReasoningError::Perception(format!("perception {what}: {status}"))
+    use tonic::Code;
+    match status.code() {
+        Code::InvalidArgument | Code::OutOfRange => ReasoningError::Image(format!(
+            "perception {what} refused the views: {}",
+            status.message()
+        )),
+        code => {
+            ReasoningError::Perception(format!("perception {what}: {code:?}: {}", status.message()))
+        }
+    }
 }
 
 /// Fraction of set bits in the lower half of a row-major, MSB-first bit mask.
@@ -180,6 +193,24 @@ impl Evidence for PerceptionEvidence {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn refused_views_are_the_callers_mistake_and_an_outage_is_retryable() {
+        use navi_service::ErrorCode;
+        let refused = perception_error("detect", tonic::Status::invalid_argument("bad jpeg"));
+        assert_eq!(refused.code(), ErrorCode::InvalidArgument);
+        assert_eq!(refused.detail_code(), "invalid_image");
+        assert!(refused.to_string().contains("bad jpeg"), "{refused}");
+        let down = perception_error("detect", tonic::Status::unavailable("connection refused"));
+        assert_eq!(down.code(), ErrorCode::Unavailable);
+        let status = tonic::Status::with_details(
+            tonic::Code::Internal,
+            "boom",
+            tonic::codegen::Bytes::from_static(b"internal detail"),
+        );
+        let e = perception_error("floor mask", status);
+        assert!(!e.to_string().contains("internal detail"), "{e}");
+    }
 
     #[test]
     fn lower_half_counts_only_the_lower_rows() {

@@ -22,6 +22,16 @@ use tonic::{Request, Response, Status};
 /// (`x-navi-cache: off`).
 pub const CACHE_HEADER: &str = "x-navi-cache";
 
+/// The largest views reasoning accepts: what the perception service accepts
+/// (`navi_perception::PerceptionConfig::default().image_limits`, checked by a test in
+/// navi-cli), since navi-rules hands every view to it; a larger view would pass here
+/// and be refused there.
+pub const IMAGE_LIMITS: ImageLimits = ImageLimits {
+    max_width: 2048,
+    max_height: 2048,
+    max_bytes: 12 * 1024 * 1024,
+};
+
 /// The Reasoning gRPC service.
 pub struct ReasoningService {
     registry: Arc<Registry>,
@@ -32,7 +42,7 @@ impl ReasoningService {
     pub fn new(registry: Arc<Registry>) -> Self {
         ReasoningService {
             registry,
-            limits: ImageLimits::default(),
+            limits: IMAGE_LIMITS,
         }
     }
 }
