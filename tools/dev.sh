@@ -113,6 +113,17 @@ setup() {
   export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$ORT_DIR/libonnxruntime.so}"
 }
 
+# Runs a named phase and records how long it took (printed at the end of `test`).
+PHASES=()
+T0=$SECONDS
+phase() {
+  local name="$1" t=$SECONDS
+  shift
+  "$@"
+  PHASES+=("$name $((SECONDS - t)) s")
+  log "phase $name: $((SECONDS - t)) s"
+}
+
 cmd="${1:-help}"
 case "$cmd" in
   setup)
@@ -127,13 +138,15 @@ case "$cmd" in
     cargo run --release -q -p navi-cli --bin navi -- demo
     ;;
   test)
-    setup
+    phase setup setup
     cd "$ROOT"
     export NAVI_TEST_DATABASE_URL="${NAVI_TEST_DATABASE_URL:-postgres://postgres:postgres@127.0.0.1:5432/postgres}"
     export NAVI_TEST_REDIS_URL="${NAVI_TEST_REDIS_URL:-redis://127.0.0.1:6379}"
-    cargo fmt --all -- --check
-    cargo clippy --workspace --all-targets -q -- -D warnings
-    cargo test --workspace
+    phase fmt cargo fmt --all -- --check
+    phase clippy cargo clippy --workspace --all-targets -q -- -D warnings
+    phase build cargo test --workspace --no-run -q
+    phase tests cargo test --workspace
+    log "phases: ${PHASES[*]} (total $((SECONDS - T0)) s)"
     ;;
   *)
     sed -n '2,12p' "$0"
