@@ -46,6 +46,8 @@ impl StoreError {
     }
 }
 
+#[macro_use]
+mod body;
 mod model;
 mod postgres;
 mod sqlite;

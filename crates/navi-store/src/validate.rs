@@ -284,11 +284,11 @@ pub(crate) fn ne_to_db(ne_m: f64) -> Option<f64> {
     (!ne_m.is_nan()).then_some(ne_m)
 }
 
-pub(crate) fn parse_actions(s: &str) -> Result<Vec<String>, StoreError> {
-    serde_json::from_str(s).map_err(|e| StoreError::Corrupt(format!("actions: {e}")))
-}
-
-pub(crate) fn parse_json(what: &str, s: &str) -> Result<serde_json::Value, StoreError> {
+/// A JSON column stored as TEXT, decoded.
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(
+    what: &str,
+    s: &str,
+) -> Result<T, StoreError> {
     serde_json::from_str(s).map_err(|e| StoreError::Corrupt(format!("{what}: {e}")))
 }
 
