@@ -30,7 +30,7 @@ macro_rules! job_cols {
 /// TEXT it is); `uuid`: a lease token parameter's cast (`uuid` / TEXT); `lock`: the row
 /// lock of a read that is written next (`FOR UPDATE` / none: SQLite's write
 /// transactions hold the database); `(ms "$N")`: a duration in milliseconds, to add to
-/// `now`. `S` is the [`Dialect`] in scope, which picks its spelling.
+/// `now`. `S` is the [`Dialect`] in scope; its [`Spelling`] picks one.
 macro_rules! sql {
     (@pg now) => { "now()" };
     (@sqlite now) => { "CAST(unixepoch('subsec') * 1000 AS INTEGER)" };
@@ -44,12 +44,28 @@ macro_rules! sql {
     (@sqlite (ms $p:literal)) => { $p };
     (@$dialect:ident $s:literal) => { $s };
     ($($part:tt)+) => {
-        S::pick(concat!($(sql!(@pg $part)),+), concat!($(sql!(@sqlite $part)),+))
+        S::SPELLING.pick(concat!($(sql!(@pg $part)),+), concat!($(sql!(@sqlite $part)),+))
     };
 }
 
 /// The row values of a result given up on (no metrics).
 pub(crate) const GIVE_UP: &str = "lease expired on the last attempt";
+
+/// The two spellings of a statement written with [`sql!`].
+#[derive(Clone, Copy)]
+pub(crate) enum Spelling {
+    Postgres,
+    Sqlite,
+}
+
+impl Spelling {
+    pub(crate) fn pick(self, pg: &'static str, sqlite: &'static str) -> &'static str {
+        match self {
+            Spelling::Postgres => pg,
+            Spelling::Sqlite => sqlite,
+        }
+    }
+}
 
 /// A row of the store's database.
 pub(crate) type DbRow<S> = <<S as Dialect>::DB as Database>::Row;
@@ -63,9 +79,9 @@ pub(crate) trait Dialect: Send + Sync + 'static {
     const NAME: &'static str;
     /// The statement that opens a (write) transaction.
     const BEGIN: &'static str;
+    /// Which spelling of the statements of [`sql!`] this database reads.
+    const SPELLING: Spelling;
     fn pool(&self) -> &Pool<Self::DB>;
-    /// This dialect's spelling of a statement (see [`sql!`]).
-    fn pick(pg: &'static str, sqlite: &'static str) -> &'static str;
     /// A JSON column, decoded.
     fn json<T: DeserializeOwned>(r: &DbRow<Self>, col: &str) -> Result<T, StoreError>;
     /// How many rows a statement changed.
@@ -174,6 +190,14 @@ fn sweep<S: Dialect>(r: &DbRow<S>) -> Result<Sweep, StoreError> {
         max_attempts: r.num("max_attempts")?,
         created_at: S::time(r, "created_at")?,
     })
+}
+
+/// Item `i` of `v` (a visit or an edge that a view or keyframe row names).
+fn nth<'a, T>(v: &'a mut [T], i: i64, what: &str) -> Result<&'a mut T, StoreError> {
+    usize::try_from(i)
+        .ok()
+        .and_then(|i| v.get_mut(i))
+        .ok_or_else(|| StoreError::Corrupt(what.into()))
 }
 
 /// Holds the job row for the rest of `tx` if `lease` is still its lease.
@@ -482,13 +506,13 @@ where
                 c.cycle
             )));
         }
+        // Every row below starts with the cycle's key.
+        let at = |stmt: &'static str| sqlx::query(stmt).bind(job_id).bind(cycle);
         for g in &c.sub_goals {
-            sqlx::query(
+            at(
                 "INSERT INTO sub_goals (job_id, cycle, idx, text, completion, terminal) \
-                 VALUES ($1, $2, $3, $4, $5, $6)",
+                VALUES ($1, $2, $3, $4, $5, $6)",
             )
-            .bind(job_id)
-            .bind(cycle)
             .bind(i64::from(g.index))
             .bind(g.text.as_str())
             .bind(g.completion.as_str())
@@ -496,66 +520,60 @@ where
             .execute(&mut *tx)
             .await?;
         }
-        for (seq, v) in c.visits.iter().enumerate() {
-            sqlx::query(
-                "INSERT INTO visits (job_id, cycle, seq, anchor_id, kind) \
+        // The JPEGs of a visit (views) or an edge (keyframes), in order.
+        let frames: [(&'static str, Vec<&[Vec<u8>]>); 2] = [
+            (
+                "INSERT INTO views (job_id, cycle, visit_seq, view_index, jpeg) \
                  VALUES ($1, $2, $3, $4, $5)",
-            )
-            .bind(job_id)
-            .bind(cycle)
+                c.visits.iter().map(|v| v.views_jpeg.as_slice()).collect(),
+            ),
+            (
+                "INSERT INTO keyframes (job_id, cycle, edge_seq, frame_idx, jpeg) \
+                 VALUES ($1, $2, $3, $4, $5)",
+                c.edges
+                    .iter()
+                    .map(|e| e.keyframes_jpeg.as_slice())
+                    .collect(),
+            ),
+        ];
+        for (seq, v) in c.visits.iter().enumerate() {
+            at("INSERT INTO visits (job_id, cycle, seq, anchor_id, kind) \
+                VALUES ($1, $2, $3, $4, $5)")
             .bind(seq as i64)
             .bind(v.anchor_id.as_str())
             .bind(v.kind.as_str())
             .execute(&mut *tx)
             .await?;
-            for (i, jpeg) in v.views_jpeg.iter().enumerate() {
-                sqlx::query(
-                    "INSERT INTO views (job_id, cycle, visit_seq, view_index, jpeg) \
-                     VALUES ($1, $2, $3, $4, $5)",
-                )
-                .bind(job_id)
-                .bind(cycle)
-                .bind(seq as i64)
-                .bind(i as i64)
-                .bind(jpeg.as_slice())
-                .execute(&mut *tx)
-                .await?;
-            }
         }
         for (seq, e) in c.edges.iter().enumerate() {
-            sqlx::query(sql!(
+            at(sql!(
                 "INSERT INTO edges (job_id, cycle, seq, from_anchor, to_anchor, actions) \
                  VALUES ($1, $2, $3, $4, $5, $6" json ")"
             ))
-            .bind(job_id)
-            .bind(cycle)
             .bind(seq as i64)
             .bind(e.from_anchor.as_str())
             .bind(e.to_anchor.as_str())
             .bind(json.edge_actions[seq].as_str())
             .execute(&mut *tx)
             .await?;
-            for (i, jpeg) in e.keyframes_jpeg.iter().enumerate() {
-                sqlx::query(
-                    "INSERT INTO keyframes (job_id, cycle, edge_seq, frame_idx, jpeg) \
-                     VALUES ($1, $2, $3, $4, $5)",
-                )
-                .bind(job_id)
-                .bind(cycle)
-                .bind(seq as i64)
-                .bind(i as i64)
-                .bind(jpeg.as_slice())
-                .execute(&mut *tx)
-                .await?;
+        }
+        for (stmt, owners) in &frames {
+            for (seq, jpegs) in owners.iter().enumerate() {
+                for (i, jpeg) in jpegs.iter().enumerate() {
+                    at(stmt)
+                        .bind(seq as i64)
+                        .bind(i as i64)
+                        .bind(jpeg.as_slice())
+                        .execute(&mut *tx)
+                        .await?;
+                }
             }
         }
         for (seq, d) in c.decisions.iter().enumerate() {
-            sqlx::query(
+            at(
                 "INSERT INTO decisions (job_id, cycle, seq, kind, outcome, rationale) \
-                 VALUES ($1, $2, $3, $4, $5, $6)",
+                VALUES ($1, $2, $3, $4, $5, $6)",
             )
-            .bind(job_id)
-            .bind(cycle)
             .bind(seq as i64)
             .bind(d.kind.as_str())
             .bind(d.outcome.as_str())
@@ -564,13 +582,11 @@ where
             .await?;
         }
         for (seq, k) in c.calls.iter().enumerate() {
-            sqlx::query(
+            at(
                 "INSERT INTO vlm_calls (job_id, cycle, seq, call, backbone, model, \
-                 prompt_version, latency_ms, input_tokens, output_tokens, cost_usd, cache_hit) \
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12)",
+                prompt_version, latency_ms, input_tokens, output_tokens, cost_usd, cache_hit) \
+                VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12)",
             )
-            .bind(job_id)
-            .bind(cycle)
             .bind(seq as i64)
             .bind(k.call.as_str())
             .bind(k.backbone.as_str())
@@ -585,12 +601,10 @@ where
             .await?;
         }
         for (seq, t) in c.timings.iter().enumerate() {
-            sqlx::query(
+            at(
                 "INSERT INTO timings (job_id, cycle, seq, phase, wall_ms, steps) \
-                 VALUES ($1, $2, $3, $4, $5, $6)",
+                VALUES ($1, $2, $3, $4, $5, $6)",
             )
-            .bind(job_id)
-            .bind(cycle)
             .bind(seq as i64)
             .bind(t.phase.as_str())
             .bind(i64::from(t.wall_ms))
@@ -600,12 +614,10 @@ where
         }
         // Anchors last: an anchor id the job already has fails the whole cycle.
         for a in &c.anchors {
-            sqlx::query(
+            at(
                 "INSERT INTO anchors (job_id, cycle, anchor_id, description, descriptor) \
-                 VALUES ($1, $2, $3, $4, $5)",
+                VALUES ($1, $2, $3, $4, $5)",
             )
-            .bind(job_id)
-            .bind(cycle)
             .bind(a.anchor_id.as_str())
             .bind(a.description.as_str())
             .bind(a.descriptor.as_slice())
@@ -657,110 +669,99 @@ where
         if detail == CycleDetail::Resume || out.is_empty() {
             return Ok(out);
         }
-        // The rows hanging off the cycles, each table in one query.
+        // The rows hanging off the cycles, each table in one query, each row added to
+        // its cycle by `add`.
         let of = |stmt: &'static str| sqlx::query(stmt).bind(job_id).fetch_all(self.pool());
-        let slot = |r: &DbRow<S>| -> Result<usize, StoreError> {
-            let cycle = r.int("cycle")?;
-            at.get(&cycle)
-                .copied()
-                .ok_or_else(|| StoreError::Corrupt(format!("row of missing cycle {cycle}")))
+        type Add<S> = fn(&mut CycleRow, &DbRow<S>) -> Result<(), StoreError>;
+        let fill = |out: &mut Vec<CycleRow>, rows: Vec<DbRow<S>>, add: Add<S>| {
+            rows.iter().try_for_each(|r| {
+                let cycle = r.int("cycle")?;
+                let slot = at
+                    .get(&cycle)
+                    .copied()
+                    .ok_or_else(|| StoreError::Corrupt(format!("row of missing cycle {cycle}")))?;
+                add(&mut out[slot], r)
+            })
         };
-        for r in of(
-            "SELECT cycle, idx, text, completion, terminal FROM sub_goals \
-                     WHERE job_id = $1 ORDER BY idx",
-        )
-        .await?
-        {
-            out[slot(&r)?].sub_goals.push(SubGoalRow {
+        let sql = "SELECT cycle, idx, text, completion, terminal FROM sub_goals \
+                   WHERE job_id = $1 ORDER BY idx";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.sub_goals.push(SubGoalRow {
                 index: r.num("idx")?,
                 text: r.text("text")?,
                 completion: r.text("completion")?,
                 terminal: r.flag("terminal")?,
             });
-        }
-        for r in of(
-            "SELECT cycle, anchor_id, description, descriptor FROM anchors \
-                     WHERE job_id = $1 ORDER BY cycle, anchor_id",
-        )
-        .await?
-        {
-            out[slot(&r)?].anchors.push(AnchorRow {
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, anchor_id, description, descriptor FROM anchors \
+                   WHERE job_id = $1 ORDER BY cycle, anchor_id";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.anchors.push(AnchorRow {
                 anchor_id: r.text("anchor_id")?,
                 description: r.text("description")?,
                 descriptor: r.blob("descriptor")?,
             });
-        }
-        for r in of(
-            "SELECT cycle, anchor_id, kind FROM visits WHERE job_id = $1 \
-                     ORDER BY cycle, seq",
-        )
-        .await?
-        {
-            out[slot(&r)?].visits.push(VisitRow {
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, anchor_id, kind FROM visits WHERE job_id = $1 \
+                   ORDER BY cycle, seq";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.visits.push(VisitRow {
                 anchor_id: r.text("anchor_id")?,
                 kind: r.text("kind")?,
                 views_jpeg: Vec::new(),
             });
-        }
-        for r in of(
-            "SELECT cycle, visit_seq, jpeg FROM views WHERE job_id = $1 \
-                     ORDER BY cycle, visit_seq, view_index",
-        )
-        .await?
-        {
-            let c = slot(&r)?;
-            out[c]
-                .visits
-                .get_mut(r.int("visit_seq")? as usize)
-                .ok_or_else(|| StoreError::Corrupt("view of a missing visit".into()))?
-                .views_jpeg
-                .push(r.blob("jpeg")?);
-        }
-        for r in of("SELECT cycle, from_anchor, to_anchor, actions FROM edges \
-                     WHERE job_id = $1 ORDER BY cycle, seq")
-        .await?
-        {
-            out[slot(&r)?].edges.push(EdgeRow {
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, visit_seq, jpeg FROM views WHERE job_id = $1 \
+                   ORDER BY cycle, visit_seq, view_index";
+        fill(&mut out, of(sql).await?, |c, r| {
+            let visit = nth(
+                &mut c.visits,
+                r.int("visit_seq")?,
+                "view of a missing visit",
+            )?;
+            visit.views_jpeg.push(r.blob("jpeg")?);
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, from_anchor, to_anchor, actions FROM edges \
+                   WHERE job_id = $1 ORDER BY cycle, seq";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.edges.push(EdgeRow {
                 from_anchor: r.text("from_anchor")?,
                 to_anchor: r.text("to_anchor")?,
-                actions: S::json(&r, "actions")?,
+                actions: S::json(r, "actions")?,
                 keyframes_jpeg: Vec::new(),
             });
-        }
-        for r in of(
-            "SELECT cycle, edge_seq, jpeg FROM keyframes WHERE job_id = $1 \
-                     ORDER BY cycle, edge_seq, frame_idx",
-        )
-        .await?
-        {
-            let c = slot(&r)?;
-            out[c]
-                .edges
-                .get_mut(r.int("edge_seq")? as usize)
-                .ok_or_else(|| StoreError::Corrupt("keyframe of a missing edge".into()))?
-                .keyframes_jpeg
-                .push(r.blob("jpeg")?);
-        }
-        for r in of(
-            "SELECT cycle, kind, outcome, rationale FROM decisions WHERE job_id = $1 \
-                     ORDER BY cycle, seq",
-        )
-        .await?
-        {
-            out[slot(&r)?].decisions.push(DecisionRow {
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, edge_seq, jpeg FROM keyframes WHERE job_id = $1 \
+                   ORDER BY cycle, edge_seq, frame_idx";
+        fill(&mut out, of(sql).await?, |c, r| {
+            let edge = nth(
+                &mut c.edges,
+                r.int("edge_seq")?,
+                "keyframe of a missing edge",
+            )?;
+            edge.keyframes_jpeg.push(r.blob("jpeg")?);
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, kind, outcome, rationale FROM decisions WHERE job_id = $1 \
+                   ORDER BY cycle, seq";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.decisions.push(DecisionRow {
                 kind: r.text("kind")?,
                 outcome: r.text("outcome")?,
                 rationale: r.text("rationale")?,
             });
-        }
-        for r in of(
-            "SELECT cycle, call, backbone, model, prompt_version, latency_ms, \
-                     input_tokens, output_tokens, cost_usd, cache_hit FROM vlm_calls \
-                     WHERE job_id = $1 ORDER BY cycle, seq",
-        )
-        .await?
-        {
-            out[slot(&r)?].calls.push(CallRow {
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, call, backbone, model, prompt_version, latency_ms, \
+                   input_tokens, output_tokens, cost_usd, cache_hit FROM vlm_calls \
+                   WHERE job_id = $1 ORDER BY cycle, seq";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.calls.push(CallRow {
                 call: r.text("call")?,
                 backbone: r.text("backbone")?,
                 model: r.text("model")?,
@@ -771,19 +772,18 @@ where
                 cost_usd: r.float("cost_usd")?,
                 cache_hit: r.flag("cache_hit")?,
             });
-        }
-        for r in of(
-            "SELECT cycle, phase, wall_ms, steps FROM timings WHERE job_id = $1 \
-                     ORDER BY cycle, seq",
-        )
-        .await?
-        {
-            out[slot(&r)?].timings.push(TimingRow {
+            Ok(())
+        })?;
+        let sql = "SELECT cycle, phase, wall_ms, steps FROM timings WHERE job_id = $1 \
+                   ORDER BY cycle, seq";
+        fill(&mut out, of(sql).await?, |c, r| {
+            c.timings.push(TimingRow {
                 phase: r.text("phase")?,
                 wall_ms: r.num("wall_ms")?,
                 steps: r.num("steps")?,
             });
-        }
+            Ok(())
+        })?;
         Ok(out)
     }
 

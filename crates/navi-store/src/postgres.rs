@@ -4,7 +4,7 @@
 //! [`crate::body`]; this is its Postgres dialect.
 
 use crate::StoreError;
-use crate::body::{DbRow, Dialect, GIVE_UP};
+use crate::body::{DbRow, Dialect, GIVE_UP, Spelling};
 use crate::model::*;
 use chrono::{DateTime, Utc};
 use serde::de::DeserializeOwned;
@@ -39,14 +39,11 @@ impl PgStore {
 impl Dialect for PgStore {
     type DB = Postgres;
     const NAME: &'static str = "postgres";
+    const SPELLING: Spelling = Spelling::Postgres;
     const BEGIN: &'static str = "BEGIN";
 
     fn pool(&self) -> &PgPool {
         &self.pool
-    }
-
-    fn pick(pg: &'static str, _sqlite: &'static str) -> &'static str {
-        pg
     }
 
     fn json<T: DeserializeOwned>(r: &DbRow<Self>, col: &str) -> Result<T, StoreError> {

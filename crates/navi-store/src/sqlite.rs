@@ -6,7 +6,7 @@
 //! its SQLite dialect.
 
 use crate::StoreError;
-use crate::body::{DbRow, Dialect, GIVE_UP};
+use crate::body::{DbRow, Dialect, GIVE_UP, Spelling};
 use crate::model::*;
 use chrono::{DateTime, Utc};
 use serde::de::DeserializeOwned;
@@ -65,14 +65,11 @@ impl SqliteStore {
 impl Dialect for SqliteStore {
     type DB = Sqlite;
     const NAME: &'static str = "sqlite";
+    const SPELLING: Spelling = Spelling::Sqlite;
     const BEGIN: &'static str = "BEGIN IMMEDIATE";
 
     fn pool(&self) -> &SqlitePool {
         &self.pool
-    }
-
-    fn pick(_pg: &'static str, sqlite: &'static str) -> &'static str {
-        sqlite
     }
 
     /// JSON is TEXT here.
