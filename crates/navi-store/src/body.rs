@@ -192,14 +192,6 @@ fn sweep<S: Dialect>(r: &DbRow<S>) -> Result<Sweep, StoreError> {
     })
 }
 
-/// Item `i` of `v` (a visit or an edge that a view or keyframe row names).
-fn nth<'a, T>(v: &'a mut [T], i: i64, what: &str) -> Result<&'a mut T, StoreError> {
-    usize::try_from(i)
-        .ok()
-        .and_then(|i| v.get_mut(i))
-        .ok_or_else(|| StoreError::Corrupt(what.into()))
-}
-
 /// Holds the job row for the rest of `tx` if `lease` is still its lease.
 async fn hold<S: Dialect>(tx: &mut Transaction<'_, S::DB>, lease: &Lease) -> Result<(), StoreError>
 where
@@ -672,7 +664,7 @@ where
         // The rows hanging off the cycles, each table in one query, each row added to
         // its cycle by `add`.
         let of = |stmt: &'static str| sqlx::query(stmt).bind(job_id).fetch_all(self.pool());
-        type Add<S> = fn(&mut CycleRow, &DbRow<S>) -> Result<(), StoreError>;
+        type Add<'a, S> = &'a dyn Fn(&mut CycleRow, &DbRow<S>) -> Result<(), StoreError>;
         let fill = |out: &mut Vec<CycleRow>, rows: Vec<DbRow<S>>, add: Add<S>| {
             rows.iter().try_for_each(|r| {
                 let cycle = r.int("cycle")?;
@@ -685,7 +677,7 @@ where
         };
         let sql = "SELECT cycle, idx, text, completion, terminal FROM sub_goals \
                    WHERE job_id = $1 ORDER BY idx";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.sub_goals.push(SubGoalRow {
                 index: r.num("idx")?,
                 text: r.text("text")?,
@@ -696,7 +688,7 @@ where
         })?;
         let sql = "SELECT cycle, anchor_id, description, descriptor FROM anchors \
                    WHERE job_id = $1 ORDER BY cycle, anchor_id";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.anchors.push(AnchorRow {
                 anchor_id: r.text("anchor_id")?,
                 description: r.text("description")?,
@@ -706,7 +698,7 @@ where
         })?;
         let sql = "SELECT cycle, anchor_id, kind FROM visits WHERE job_id = $1 \
                    ORDER BY cycle, seq";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.visits.push(VisitRow {
                 anchor_id: r.text("anchor_id")?,
                 kind: r.text("kind")?,
@@ -714,20 +706,9 @@ where
             });
             Ok(())
         })?;
-        let sql = "SELECT cycle, visit_seq, jpeg FROM views WHERE job_id = $1 \
-                   ORDER BY cycle, visit_seq, view_index";
-        fill(&mut out, of(sql).await?, |c, r| {
-            let visit = nth(
-                &mut c.visits,
-                r.int("visit_seq")?,
-                "view of a missing visit",
-            )?;
-            visit.views_jpeg.push(r.blob("jpeg")?);
-            Ok(())
-        })?;
         let sql = "SELECT cycle, from_anchor, to_anchor, actions FROM edges \
                    WHERE job_id = $1 ORDER BY cycle, seq";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.edges.push(EdgeRow {
                 from_anchor: r.text("from_anchor")?,
                 to_anchor: r.text("to_anchor")?,
@@ -736,20 +717,35 @@ where
             });
             Ok(())
         })?;
-        let sql = "SELECT cycle, edge_seq, jpeg FROM keyframes WHERE job_id = $1 \
-                   ORDER BY cycle, edge_seq, frame_idx";
-        fill(&mut out, of(sql).await?, |c, r| {
-            let edge = nth(
-                &mut c.edges,
-                r.int("edge_seq")?,
+        // The JPEGs of the visits (views) and of the edges (keyframes), in order.
+        type Jpegs = fn(&mut CycleRow, usize) -> Option<&mut Vec<Vec<u8>>>;
+        let frames: [(&'static str, Jpegs, &str); 2] = [
+            (
+                "SELECT cycle, visit_seq AS owner, jpeg FROM views WHERE job_id = $1 \
+                 ORDER BY cycle, visit_seq, view_index",
+                |c, i| c.visits.get_mut(i).map(|v| &mut v.views_jpeg),
+                "view of a missing visit",
+            ),
+            (
+                "SELECT cycle, edge_seq AS owner, jpeg FROM keyframes WHERE job_id = $1 \
+                 ORDER BY cycle, edge_seq, frame_idx",
+                |c, i| c.edges.get_mut(i).map(|e| &mut e.keyframes_jpeg),
                 "keyframe of a missing edge",
-            )?;
-            edge.keyframes_jpeg.push(r.blob("jpeg")?);
-            Ok(())
-        })?;
+            ),
+        ];
+        for (sql, jpegs, missing) in frames {
+            fill(&mut out, of(sql).await?, &|c, r| {
+                usize::try_from(r.int("owner")?)
+                    .ok()
+                    .and_then(|i| jpegs(c, i))
+                    .ok_or_else(|| StoreError::Corrupt(missing.into()))?
+                    .push(r.blob("jpeg")?);
+                Ok(())
+            })?;
+        }
         let sql = "SELECT cycle, kind, outcome, rationale FROM decisions WHERE job_id = $1 \
                    ORDER BY cycle, seq";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.decisions.push(DecisionRow {
                 kind: r.text("kind")?,
                 outcome: r.text("outcome")?,
@@ -760,7 +756,7 @@ where
         let sql = "SELECT cycle, call, backbone, model, prompt_version, latency_ms, \
                    input_tokens, output_tokens, cost_usd, cache_hit FROM vlm_calls \
                    WHERE job_id = $1 ORDER BY cycle, seq";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.calls.push(CallRow {
                 call: r.text("call")?,
                 backbone: r.text("backbone")?,
@@ -776,7 +772,7 @@ where
         })?;
         let sql = "SELECT cycle, phase, wall_ms, steps FROM timings WHERE job_id = $1 \
                    ORDER BY cycle, seq";
-        fill(&mut out, of(sql).await?, |c, r| {
+        fill(&mut out, of(sql).await?, &|c, r| {
             c.timings.push(TimingRow {
                 phase: r.text("phase")?,
                 wall_ms: r.num("wall_ms")?,

@@ -9,7 +9,9 @@
 //! (leases with heartbeat, retries, exactly one result per job), the rows of every
 //! committed cycle (one transaction each), and the aggregates reports read. Two
 //! implementations pass one conformance suite: [`PgStore`] (production) and
-//! [`SqliteStore`] (the embedded default); [`open`] picks one by URL.
+//! [`SqliteStore`] (the embedded default); [`open`] picks one by URL. Both are one
+//! body (`body.rs`, generic over the sqlx database), each with its small dialect
+//! (`postgres.rs`, `sqlite.rs`).
 
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
 use sqlx::{ConnectOptions, PgPool};
