@@ -197,7 +197,7 @@ async fn sweep(
         let slept0 = slept_ms(&cluster).await?;
         let cpu0 = cpu_seconds();
         let t0 = Instant::now();
-        let run = navi_orchestrator::runner::run_many(
+        let run = navi_eval::runner::run_many(
             cluster.env.clone(),
             cluster.eval.clone(),
             cluster.services.clone(),

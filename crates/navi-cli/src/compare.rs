@@ -4,7 +4,7 @@
 //! for SR. An episode either run lacks is left out and counted.
 
 use anyhow::Context;
-use navi_orchestrator::stats::{mcnemar_exact, paired_difference, wilson};
+use navi_eval::stats::{mcnemar_exact, paired_difference, wilson};
 use std::collections::HashMap;
 
 /// (success, spl) by episode id, in file order.

@@ -179,8 +179,8 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             .with_context(|| format!("--loop {kv:?}: the value is not JSON"))?;
         params[k.trim()] = v;
     }
-    let cfg = navi_orchestrator::sweep::agent_config(&backbone, &params)?;
-    let results = navi_orchestrator::runner::run_many(
+    let cfg = navi_eval::sweep::agent_config(&backbone, &params)?;
+    let results = navi_eval::runner::run_many(
         cluster.env.clone(),
         cluster.eval.clone(),
         cluster.services.clone(),
@@ -190,7 +190,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         concurrency,
     )
     .await;
-    let summary = navi_orchestrator::runner::summarise(&results);
+    let summary = navi_eval::runner::summarise(&results);
     std::fs::create_dir_all(&report_dir)
         .with_context(|| format!("creating {}", report_dir.display()))?;
     let stamp = std::time::SystemTime::now()

@@ -4,8 +4,8 @@
 
 use crate::cluster::{Cluster, ClusterOptions, Remote};
 use anyhow::Context;
-use navi_orchestrator::report::SweepReport;
-use navi_orchestrator::sweep::{Configuration, SweepPlan, Worker, WorkerConfig, WorkerReport};
+use navi_eval::report::SweepReport;
+use navi_eval::sweep::{Configuration, SweepPlan, Worker, WorkerConfig, WorkerReport};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -356,7 +356,7 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         WorkerConfig { sweep: id, ..cfg },
     )?;
     let worker_report = worker.run(shutdown_signal()).await?;
-    let report = navi_orchestrator::report::build(store.as_ref(), id).await?;
+    let report = navi_eval::report::build(store.as_ref(), id).await?;
     let dir = args.report_dir.join(format!("sweep-{id}"));
     let files = write_report(&report, &dir)?;
     if args.json {
@@ -538,7 +538,7 @@ pub async fn report(args: ReportArgs) -> anyhow::Result<()> {
     let store = navi_store::open(&args.store)
         .await
         .with_context(|| format!("opening the store {}", shown(&args.store)))?;
-    let report = navi_orchestrator::report::build(store.as_ref(), args.sweep_id).await?;
+    let report = navi_eval::report::build(store.as_ref(), args.sweep_id).await?;
     let dir = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!(".navi/reports/sweep-{}", args.sweep_id)));

@@ -20,7 +20,7 @@ async fn two_episodes_run_through_every_service() {
         ..Default::default()
     };
     let ids = vec!["0".to_string(), "1".to_string()];
-    let results = navi_orchestrator::runner::run_many(
+    let results = navi_eval::runner::run_many(
         cluster.env.clone(),
         cluster.eval.clone(),
         cluster.services.clone(),
@@ -49,12 +49,12 @@ async fn two_episodes_run_through_every_service() {
         );
         assert!(r.outcome.anchors >= 1);
     }
-    let s = navi_orchestrator::runner::summarise(&results);
+    let s = navi_eval::runner::summarise(&results);
     assert_eq!(s.errors, 0);
 }
 
 /// One episode on a cluster whose emulator writes answers to `prompt` as refusals.
-async fn with_refusals(prompt: &str) -> navi_orchestrator::runner::EpisodeResult {
+async fn with_refusals(prompt: &str) -> navi_eval::runner::EpisodeResult {
     let emulator = navi_reasoning::emulator::EmulatorConfig {
         reply_style: format!("refusal@{prompt}").parse().expect("style"),
         ..Default::default()
@@ -74,7 +74,7 @@ async fn with_refusals(prompt: &str) -> navi_orchestrator::runner::EpisodeResult
         backbone: "emulator".into(),
         ..Default::default()
     };
-    navi_orchestrator::runner::run_one(
+    navi_eval::runner::run_one(
         cluster.env.clone(),
         cluster.eval.clone(),
         cluster.services.clone(),
@@ -108,6 +108,6 @@ async fn a_refused_decomposition_is_asked_again_then_ends_the_episode_with_its_c
         r.outcome.fallbacks, 0,
         "the outcome of an errored loop is not kept"
     );
-    assert_eq!(r.failure, Some(navi_orchestrator::stats::Failure::Error));
+    assert_eq!(r.failure, Some(navi_eval::stats::Failure::Error));
     assert!(!r.success);
 }

@@ -4,8 +4,7 @@
 //!
 //! The loop talks to a body only through the [`Body`] trait, whose simulator
 //! implementation holds an `Environment` client and nothing else: the loop has no way
-//! to reach the Evaluator, a pose or a depth value. Only [`runner`] (after the
-//! episode) holds an Evaluator client.
+//! to reach the Evaluator, a pose or a depth value.
 
 pub mod agent;
 pub mod body;
@@ -15,10 +14,6 @@ pub mod jpeg;
 pub mod metrics;
 pub mod plan;
 pub mod record;
-pub mod report;
-pub mod runner;
-pub mod stats;
-pub mod sweep;
 
 pub use agent::{AgentConfig, AgentError, EpisodeOutcome, Services, run_episode, run_episode_with};
 pub use body::{Body, EnvironmentBody};

@@ -2,9 +2,12 @@
 //! [`CycleRecord`] to a [`CycleSink`] after every cycle, and the sink commits it in
 //! one transaction. A resumed episode restarts from the last committed record: the
 //! body is restored by replaying every committed action, the loop state from the
-//! record's snapshot.
+//! record's snapshot. [`StoreSink`] is the store's sink, and [`cycle_row`] /
+//! [`cycle_record`] convert between records and the store's rows.
 
 use navi_domain::Action;
+use navi_store::{CycleRow, Lease, Store};
+use std::sync::Arc;
 
 /// An anchor created in this cycle.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -196,5 +199,259 @@ impl CycleSink for MemorySink {
     async fn commit(&mut self, record: &CycleRecord) -> Result<(), String> {
         self.records.push(record.clone());
         Ok(())
+    }
+}
+
+/// A stored cycle that does not read back as a loop record.
+#[derive(Debug, thiserror::Error)]
+#[error("stored cycle: {0}")]
+pub struct StoredCycleError(pub String);
+
+/// A loop record as store rows.
+pub fn cycle_row(r: &CycleRecord, extras: &CycleExtras) -> CycleRow {
+    let actions = |a: &[Action]| a.iter().map(|a| a.as_str().to_string()).collect();
+    let mut visits: Vec<navi_store::VisitRow> = r
+        .anchors
+        .iter()
+        .map(|a| navi_store::VisitRow {
+            anchor_id: a.anchor_id.clone(),
+            kind: "anchor".into(),
+            views_jpeg: a.views_jpeg.clone(),
+        })
+        .collect();
+    visits.extend(extras.visits.iter().map(|v| navi_store::VisitRow {
+        anchor_id: v.anchor_id.clone(),
+        kind: v.association.clone(),
+        views_jpeg: v.views_jpeg.clone(),
+    }));
+    CycleRow {
+        cycle: r.cycle,
+        sub_goal_index: r.sub_goal_index,
+        actions: actions(&r.actions),
+        snapshot: r.snapshot.clone(),
+        sub_goals: extras
+            .sub_goals
+            .iter()
+            .map(|g| navi_store::SubGoalRow {
+                index: g.index,
+                text: g.text.clone(),
+                completion: g.completion.clone(),
+                terminal: g.terminal,
+            })
+            .collect(),
+        anchors: r
+            .anchors
+            .iter()
+            .map(|a| navi_store::AnchorRow {
+                anchor_id: a.anchor_id.clone(),
+                description: a.description.clone(),
+                descriptor: a.descriptor.clone(),
+            })
+            .collect(),
+        visits,
+        edges: r
+            .edges
+            .iter()
+            .map(|e| navi_store::EdgeRow {
+                from_anchor: e.from_anchor.clone(),
+                to_anchor: e.to_anchor.clone(),
+                actions: actions(&e.actions),
+                keyframes_jpeg: e.keyframes_jpeg.clone(),
+            })
+            .collect(),
+        decisions: r
+            .decisions
+            .iter()
+            .map(|d| navi_store::DecisionRow {
+                kind: d.kind.clone(),
+                outcome: d.outcome.clone(),
+                rationale: d.rationale.clone(),
+            })
+            .collect(),
+        calls: r
+            .calls
+            .iter()
+            .map(|c| navi_store::CallRow {
+                call: c.call.clone(),
+                backbone: c.backbone.clone(),
+                model: c.model.clone(),
+                prompt_version: c.prompt_version.clone(),
+                latency_ms: c.latency_ms,
+                input_tokens: c.input_tokens,
+                output_tokens: c.output_tokens,
+                cost_usd: c.cost_usd,
+                cache_hit: c.cache_hit,
+            })
+            .collect(),
+        timings: extras
+            .timings
+            .iter()
+            .map(|t| navi_store::TimingRow {
+                phase: t.phase.clone(),
+                wall_ms: t.wall_ms,
+                steps: t.steps,
+            })
+            .collect(),
+    }
+}
+
+fn action_of(s: &str) -> Result<Action, StoredCycleError> {
+    Action::ALL
+        .into_iter()
+        .find(|a| a.as_str() == s)
+        .ok_or_else(|| StoredCycleError(format!("unknown action {s:?}")))
+}
+
+/// Store rows back as the loop's record (what a resume hands the loop). An anchor's
+/// views are the visit of kind `anchor` that created it.
+pub fn cycle_record(row: &CycleRow) -> Result<CycleRecord, StoredCycleError> {
+    let actions = |a: &[String]| -> Result<Vec<Action>, StoredCycleError> {
+        a.iter().map(|s| action_of(s)).collect()
+    };
+    Ok(CycleRecord {
+        cycle: row.cycle,
+        sub_goal_index: row.sub_goal_index,
+        actions: actions(&row.actions)?,
+        anchors: row
+            .anchors
+            .iter()
+            .map(|a| AnchorRecord {
+                anchor_id: a.anchor_id.clone(),
+                views_jpeg: row
+                    .visits
+                    .iter()
+                    .find(|v| v.kind == "anchor" && v.anchor_id == a.anchor_id)
+                    .map(|v| v.views_jpeg.clone())
+                    .unwrap_or_default(),
+                description: a.description.clone(),
+                descriptor: a.descriptor.clone(),
+            })
+            .collect(),
+        edges: row
+            .edges
+            .iter()
+            .map(|e| {
+                Ok(EdgeRecord {
+                    from_anchor: e.from_anchor.clone(),
+                    to_anchor: e.to_anchor.clone(),
+                    actions: actions(&e.actions)?,
+                    keyframes_jpeg: e.keyframes_jpeg.clone(),
+                })
+            })
+            .collect::<Result<_, StoredCycleError>>()?,
+        decisions: row
+            .decisions
+            .iter()
+            .map(|d| DecisionRecord {
+                kind: d.kind.clone(),
+                outcome: d.outcome.clone(),
+                rationale: d.rationale.clone(),
+            })
+            .collect(),
+        calls: row
+            .calls
+            .iter()
+            .map(|c| CallRecord {
+                call: c.call.clone(),
+                backbone: c.backbone.clone(),
+                model: c.model.clone(),
+                prompt_version: c.prompt_version.clone(),
+                latency_ms: c.latency_ms,
+                input_tokens: c.input_tokens,
+                output_tokens: c.output_tokens,
+                cost_usd: c.cost_usd,
+                cache_hit: c.cache_hit,
+            })
+            .collect(),
+        snapshot: row.snapshot.clone(),
+    })
+}
+
+/// Commits each cycle of one job in one store transaction, under the job's lease.
+pub struct StoreSink {
+    store: Arc<dyn Store>,
+    lease: Lease,
+}
+
+impl StoreSink {
+    pub fn new(store: Arc<dyn Store>, lease: Lease) -> StoreSink {
+        StoreSink { store, lease }
+    }
+}
+
+#[tonic::async_trait]
+impl CycleSink for StoreSink {
+    async fn commit(&mut self, record: &CycleRecord) -> Result<(), String> {
+        self.commit_with(record, &CycleExtras::default()).await
+    }
+
+    async fn commit_with(
+        &mut self,
+        record: &CycleRecord,
+        extras: &CycleExtras,
+    ) -> Result<(), String> {
+        self.store
+            .commit_cycle(&self.lease, &cycle_row(record, extras))
+            .await
+            .map_err(|e| e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_survive_the_trip_through_store_rows() {
+        let jpeg = vec![0xFF, 0xD8, 1, 0xFF, 0xD9];
+        let rec = CycleRecord {
+            cycle: 3,
+            sub_goal_index: 1,
+            actions: vec![Action::TurnLeft, Action::MoveForward, Action::Stop],
+            anchors: vec![AnchorRecord {
+                anchor_id: "a1".into(),
+                views_jpeg: vec![jpeg.clone(); 6],
+                description: "kitchen".into(),
+                descriptor: vec![1, 2, 3],
+            }],
+            edges: vec![EdgeRecord {
+                from_anchor: "a0".into(),
+                to_anchor: "a1".into(),
+                actions: vec![Action::MoveForward; 4],
+                keyframes_jpeg: vec![jpeg.clone()],
+            }],
+            decisions: vec![DecisionRecord {
+                kind: "verify".into(),
+                outcome: "commit".into(),
+                rationale: "r".into(),
+            }],
+            calls: vec![],
+            snapshot: serde_json::json!({ "g": 1 }),
+        };
+        let extras = CycleExtras {
+            visits: vec![VisitRecord {
+                anchor_id: "a0".into(),
+                association: "same".into(),
+                views_jpeg: vec![jpeg],
+            }],
+            ..CycleExtras::default()
+        };
+        let row = cycle_row(&rec, &extras);
+        assert_eq!(row.actions, ["turn_left", "move_forward", "stop"]);
+        assert_eq!(
+            row.visits
+                .iter()
+                .map(|v| v.kind.as_str())
+                .collect::<Vec<_>>(),
+            ["anchor", "same"]
+        );
+        let back = cycle_record(&row).expect("back");
+        assert_eq!(
+            serde_json::to_value(&back).expect("json"),
+            serde_json::to_value(&rec).expect("json")
+        );
+        let mut bad = row;
+        bad.actions.push("jump".into());
+        assert!(cycle_record(&bad).is_err());
     }
 }

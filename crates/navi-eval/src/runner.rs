@@ -1,8 +1,8 @@
 //! The episode runner: opens an Environment session, runs the loop on it, and only
 //! then asks the Evaluator how it went. The loop itself never sees the Evaluator.
 
-use crate::agent::{AgentConfig, EpisodeOutcome, Services};
-use crate::body::{Body as _, EnvironmentBody};
+use navi_orchestrator::agent::{AgentConfig, EpisodeOutcome, Services};
+use navi_orchestrator::{Body as _, EnvironmentBody};
 use navi_proto::v1;
 use navi_proto::v1::environment_client::EnvironmentClient;
 use navi_proto::v1::evaluator_client::EvaluatorClient;
@@ -137,7 +137,7 @@ pub async fn run_one(
     episode_id: &str,
     cfg: &AgentConfig,
 ) -> EpisodeResult {
-    let mut sink = crate::record::TraceSink::default();
+    let mut sink = navi_orchestrator::record::TraceSink::default();
     let rec = run_one_recorded(env, eval, services, split, episode_id, cfg, &mut sink, &[]).await;
     let mut result = rec.result;
     result.trace = Some(serde_json::json!({
@@ -178,11 +178,11 @@ pub async fn run_one_recorded(
     split: &str,
     episode_id: &str,
     cfg: &AgentConfig,
-    sink: &mut dyn crate::record::CycleSink,
-    resume: &[crate::record::CycleRecord],
+    sink: &mut dyn navi_orchestrator::record::CycleSink,
+    resume: &[navi_orchestrator::record::CycleRecord],
 ) -> RecordedEpisode {
     let started = Instant::now();
-    let _running = crate::metrics::Running::start();
+    let _running = navi_orchestrator::metrics::Running::start();
     let mut result = EpisodeResult {
         episode_id: episode_id.to_string(),
         success: false,
@@ -210,7 +210,7 @@ pub async fn run_one_recorded(
         Err(e) => {
             result.error = Some(e.to_string());
             result.settle();
-            crate::metrics::finished("error", started.elapsed().as_secs_f64());
+            navi_orchestrator::metrics::finished("error", started.elapsed().as_secs_f64());
             return RecordedEpisode {
                 result,
                 trajectory: None,
@@ -218,7 +218,9 @@ pub async fn run_one_recorded(
         }
     };
     // The runner's single call site of the loop.
-    match crate::agent::run_episode_with(&mut body, &mut services, cfg, sink, resume).await {
+    match navi_orchestrator::agent::run_episode_with(&mut body, &mut services, cfg, sink, resume)
+        .await
+    {
         Ok(o) => result.outcome = o,
         Err(e) => result.error = Some(e.to_string()),
     }
@@ -251,7 +253,7 @@ pub async fn run_one_recorded(
         (None, true) => "success",
         (None, false) => "failure",
     };
-    crate::metrics::finished(outcome, result.wall_time_s);
+    navi_orchestrator::metrics::finished(outcome, result.wall_time_s);
     RecordedEpisode { result, trajectory }
 }
 
