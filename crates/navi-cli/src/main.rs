@@ -301,7 +301,7 @@ fn main() -> anyhow::Result<()> {
             what: Bench::Localnav { steps, json },
         } => {
             let report = rt
-                .block_on(navi_localnav::bench(steps))
+                .block_on(navi_eval::localnav::bench(steps))
                 .context("localnav bench")?;
             print_report(&report, json)
         }
@@ -314,14 +314,14 @@ fn main() -> anyhow::Result<()> {
                 },
         } => {
             let report = rt
-                .block_on(navi_localnav::evaluate_segments(segments, seed))
+                .block_on(navi_eval::localnav::evaluate_segments(segments, seed))
                 .context("localnav evaluation")?;
             print_report(&report, json)
         }
         Command::Eval {
             what: Eval::Place { pairs, seed, json },
         } => {
-            let report = navi_place::evaluate(pairs, seed).context("place evaluation")?;
+            let report = navi_eval::place::evaluate(pairs, seed).context("place evaluation")?;
             print_report(&report, json)
         }
         Command::Bench {
@@ -333,7 +333,7 @@ fn main() -> anyhow::Result<()> {
                 },
         } => {
             let report = rt
-                .block_on(navi_perception::bench(model_dir.as_deref(), iters))
+                .block_on(navi_eval::perception::bench(model_dir.as_deref(), iters))
                 .context("perception bench")?;
             print_report(&report, json)
         }
@@ -346,7 +346,7 @@ fn main() -> anyhow::Result<()> {
                     json,
                 },
         } => {
-            let report = navi_perception::evaluate(model_dir.as_deref(), images, seed)
+            let report = navi_eval::perception::evaluate(model_dir.as_deref(), images, seed)
                 .context("perception evaluation")?;
             print_report(&report, json)
         }
@@ -387,7 +387,7 @@ fn main() -> anyhow::Result<()> {
         Command::Eval {
             what: Eval::Decompose { episodes, json },
         } => {
-            let report = navi_reasoning::decompose_report(&episodes)
+            let report = navi_eval::decompose_report(&episodes)
                 .with_context(|| format!("decomposing {}", episodes.display()))?;
             print_report(&report, json)
         }

@@ -18,7 +18,13 @@
 //!   outcomes; the services receive RGB only). [`decompose`]: the decomposition
 //!   report over a file of R2R-CE episodes.
 
+pub mod decompose;
+pub mod localnav;
+pub mod perception;
+pub mod place;
 pub mod report;
 pub mod runner;
 pub mod stats;
 pub mod sweep;
+
+pub use decompose::{decompose_report, decompose_report_for};

@@ -30,7 +30,7 @@ pub enum LocalNavError {
     #[error("{0}")]
     Serve(#[from] navi_service::ServeError),
     #[error("simulator: {0}")]
-    World(#[from] navi_world::WorldError),
+    World(String),
     #[error("evaluation: {0}")]
     Evaluation(String),
     #[error("i/o: {0}")]

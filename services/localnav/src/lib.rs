@@ -9,24 +9,20 @@
 //!
 //! It must never receive or infer a pose, depth or label map: its inputs are RGB
 //! frames and optional floor masks, and arrival is decided by the tracked point
-//! alone. The [`eval`] and [`bench`] modules are evaluator-side tools: they drive the
-//! real service over gRPC with frames rendered by the simulator and use the
-//! simulator's privileged data only to choose targets and to measure outcomes.
+//! alone. Its simulator evaluation and benchmark (`navi eval localnav`, `navi bench
+//! localnav`) live in `navi-eval`, which drives this service over gRPC: this crate
+//! does not depend on the simulator.
 
-pub mod bench;
 pub mod config;
 pub mod error;
-pub mod eval;
 pub mod policy;
 pub mod segment;
 pub mod service;
 pub mod tracker;
 pub mod wire;
 
-pub use bench::bench;
 pub use config::LocalNavConfig;
 pub use error::LocalNavError;
-pub use eval::{EvalOptions, evaluate, evaluate_segments};
 pub use policy::{LocalPolicy, PolicyInput, ServoPolicy, VintModel, VintPolicy};
 pub use service::{LocalNavService, run};
 pub use tracker::{PointTracker, TrackState, TrackerConfig};

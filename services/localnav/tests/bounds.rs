@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use futures::StreamExt;
 use navi_domain::{FailureReason, SegmentOutcome};
-use navi_localnav::eval::TargetKind;
+use navi_eval::localnav::TargetKind;
 use navi_localnav::service::SegmentStream;
 use navi_localnav::wire::Reply;
 use navi_localnav::{LocalNavConfig, LocalNavService};

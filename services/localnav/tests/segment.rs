@@ -5,8 +5,8 @@ mod common;
 
 use common::*;
 use navi_domain::{Action, FailureReason, SegmentOutcome};
+use navi_eval::localnav::TargetKind;
 use navi_localnav::LocalNavConfig;
-use navi_localnav::eval::TargetKind;
 use navi_localnav::wire::Reply;
 use navi_proto::v1;
 use std::time::Duration;
@@ -18,7 +18,7 @@ fn reply(r: Option<v1::SegmentResponse>) -> Reply {
 /// Runs a segment with the body following every command; returns the outcome.
 async fn follow(
     client: &mut navi_proto::v1::local_nav_client::LocalNavClient<tonic::transport::Channel>,
-    body: &mut navi_localnav::eval::SimBody,
+    body: &mut navi_eval::localnav::SimBody,
     point: [f32; 2],
     max_steps: u32,
 ) -> (SegmentOutcome, usize) {

@@ -6,8 +6,8 @@ mod common;
 
 use common::*;
 use navi_domain::{Action, RgbImage};
+use navi_eval::localnav::TargetKind;
 use navi_localnav::LocalNavConfig;
-use navi_localnav::eval::TargetKind;
 use navi_localnav::policy::{LocalPolicy, PolicyInput, VintModel, VintPolicy};
 use navi_localnav::wire::Reply;
 use navi_onnx_build::{Attr, Dim, ElemType, GraphBuilder, random_weights};

@@ -9,14 +9,13 @@
 //! under `assets/navi-seg`, and `grounding-dino`, user-supplied GroundingDINO + SAM
 //! exports. Inference runs on a bounded blocking pool, a scan in one batched call.
 //!
-//! It sees RGB only: it must never receive a pose, depth or a label map. The
-//! `evaluation` module is evaluator-side: it renders labelled simulator views to
-//! score the model and is never on the serving path.
+//! It sees RGB only: it must never receive a pose, depth or a label map. Its
+//! evaluation (labelled simulator views scoring the model) and benchmark live in
+//! `navi-eval`: this crate does not depend on the simulator.
 
 pub mod backend;
 pub mod config;
 mod error;
-pub mod evaluation;
 pub mod grounding_dino;
 pub mod lexicon;
 pub mod mask;
@@ -27,7 +26,6 @@ pub mod service;
 pub use backend::{Backend, BoxPx, DetectOutput, Detection, LabelScore, Registry, SceneLabels};
 pub use config::PerceptionConfig;
 pub use error::PerceptionError;
-pub use evaluation::{bench, evaluate};
 pub use mask::Mask;
 pub use navi_seg::{ModelCard, NaviSeg, NaviSegOptions, OracleLabels};
 pub use service::{Perception, PerceptionService, run, run_with_oracle, serve_service};

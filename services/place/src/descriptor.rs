@@ -4,8 +4,8 @@
 //!   ORB descriptors (tf-idf, Hellinger-normalised) concatenated with a coarse
 //!   colour/layout signature (a 4x3 grid of standardised colour statistics). The
 //!   vocabulary, idf weights and colour statistics are a small file shipped under
-//!   `assets/` and regenerated bit-for-bit by [`Vocabulary::build_from_train`]
-//!   (see `examples/place_vocab.rs`).
+//!   `assets/` and regenerated bit-for-bit by [`Vocabulary::build_from_frames`] over
+//!   train-scene renders (`crates/navi-eval/examples/place_vocab.rs`).
 //! - [`OnnxDescriptor`] (backend `onnx:<name>`): a user-supplied VPR model (CosPlace,
 //!   EigenPlaces, ...) taking f32 `[1,3,H,W]` ImageNet-normalised RGB and giving `[1,D]`.
 //!
@@ -278,11 +278,10 @@ impl Vocabulary {
         }
     }
 
-    /// Renders views of train scenes (never val_unseen) and builds the vocabulary: the
-    /// exact procedure behind the shipped file.
-    pub fn build_from_train() -> Result<Vocabulary, PlaceError> {
-        let frames =
-            crate::evaluation::train_views(VOCAB_SEED, VOCAB_SCENES, VOCAB_VIEWS_PER_SCENE)?;
+    /// Builds the vocabulary from `frames`: the shipped file is this over
+    /// [`VOCAB_VIEWS_PER_SCENE`] renders of each of [`VOCAB_SCENES`] train scenes from
+    /// [`VOCAB_SEED`] (`navi_eval::place::vocabulary_from_train`).
+    pub fn build_from_frames(frames: &[RgbImage]) -> Result<Vocabulary, PlaceError> {
         let mut per_image = Vec::with_capacity(frames.len());
         let mut colour = Vec::with_capacity(frames.len());
         // Fixed here (not the visit default) so that the shipped file stays valid.
@@ -291,7 +290,7 @@ impl Vocabulary {
             fast_threshold: 12,
             levels: 6,
         };
-        for f in &frames {
+        for f in frames {
             let work = crate::features::work_image(f, crate::visit::WORK_MAX_SIDE_PX)?;
             per_image.push(crate::features::orb(&work.gray, &params)?.descriptors);
             colour.push(colour_raw(&work.rgb_small));

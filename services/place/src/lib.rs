@@ -11,14 +11,14 @@
 //!
 //! It sees only RGB and the agent's own semantic signatures: it must never receive
 //! a pose, a depth map or a label map, and it keeps no state (the cache is only a
-//! cache). The `evaluation` module is evaluator-side: it uses the simulator's poses
-//! to build labelled pairs, never to feed the association.
+//! cache). Its evaluation on the simulator (labelled pairs built from the
+//! simulator's poses, never fed to the association) lives in `navi-eval`: this crate
+//! does not depend on the simulator.
 
 pub mod associate;
 pub mod config;
 pub mod descriptor;
 mod error;
-pub mod evaluation;
 pub mod features;
 pub mod matchview;
 pub mod service;
@@ -28,7 +28,6 @@ pub use associate::{AssociateOutcome, CandidateEvidence, Thresholds};
 pub use config::PlaceConfig;
 pub use descriptor::{BowOrb, OnnxDescriptor, PlaceDescriptor, Vocabulary};
 pub use error::PlaceError;
-pub use evaluation::{bench, calibrate, evaluate};
 pub use matchview::{MatchViewOutcome, MatchViewParams};
 pub use service::{Place, PlaceService, run, serve_service};
 pub use visit::{Semantics, Visit};

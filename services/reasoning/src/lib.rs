@@ -4,7 +4,8 @@
 //! failures sorted by cause (refused, truncated, invalid after one repair), retries,
 //! per-backbone concurrency and rate limits, costs, a Redis response cache) or the
 //! built-in rule-based backbone `navi-rules`. The crate also holds the VLM emulator
-//! that speaks the same protocol, and the decomposition report.
+//! that speaks the same protocol (the decomposition report over episode files is in
+//! `navi-eval`).
 //!
 //! It must never hold state that outlives a request beyond the cache (it is
 //! stateless and scales by replicas), never log an API key, and never fail a call
@@ -21,12 +22,10 @@ pub mod openai;
 pub mod perception;
 pub mod prompts;
 pub mod reply;
-pub mod report;
 pub mod rules;
 pub mod service;
 
 pub use backbone::{Reasoner, Registry};
 pub use config::{BackboneConfig, ReasoningConfig};
 pub use error::ReasoningError;
-pub use report::{decompose_report, decompose_report_for};
 pub use service::{evidence_from_config, run, run_with_evidence};

@@ -4,7 +4,7 @@
 
 #![allow(dead_code)]
 
-use navi_localnav::eval::{EvalOptions, SimBody, Target, TargetKind};
+use navi_eval::localnav::{EvalOptions, SimBody, Target, TargetKind};
 use navi_localnav::{LocalNavConfig, LocalNavService};
 use navi_proto::v1;
 use navi_proto::v1::local_nav_client::LocalNavClient;

@@ -1,4 +1,4 @@
-//! Evaluation in the built-in simulator (evaluator side).
+//! LocalNav's evaluation in the built-in simulator (evaluator side).
 //!
 //! Each segment: a body is placed in a generated world, a target is chosen in its
 //! rendered view with the simulator's privileged labels and depth (a doorway's
@@ -12,12 +12,14 @@
 //! `camera_height / tan(vfov / 2)`, 1.25 m for the default camera) and the lateral
 //! error (the target's distance from the body's heading line).
 
-use crate::config::LocalNavConfig;
-use crate::error::LocalNavError;
-use crate::service::LocalNavService;
-use crate::wire::{Reply, failure_reason_to_wire};
+pub mod bench;
+
+pub use bench::bench;
+
 use navi_domain::{FailureReason, SegmentOutcome};
 use navi_episodes::route::RoomType;
+use navi_localnav::wire::{Reply, failure_reason_to_wire};
+use navi_localnav::{LocalNavConfig, LocalNavError, LocalNavService};
 use navi_proto::v1;
 use navi_proto::v1::local_nav_client::LocalNavClient;
 use navi_world::labels::{CATEGORIES, LABEL_FLOOR, LABEL_OBJECT_BASE};
@@ -170,7 +172,7 @@ impl SimBody {
     ) -> Result<Self, LocalNavError> {
         Ok(SimBody {
             world,
-            renderer: Renderer::new(render)?,
+            renderer: Renderer::new(render).map_err(world_error)?,
             motion,
             pose,
             collisions: 0,
@@ -347,6 +349,10 @@ impl LocalServer {
     }
 }
 
+fn world_error(e: navi_world::WorldError) -> LocalNavError {
+    LocalNavError::World(e.to_string())
+}
+
 fn rpc(e: tonic::Status) -> LocalNavError {
     LocalNavError::Evaluation(format!("localnav rpc: {} ({:?})", e.message(), e.code()))
 }
@@ -498,8 +504,11 @@ pub(crate) async fn run_segments(
         } else {
             WorldKind::Office
         };
-        let world =
-            Arc::new(blocking(move || World::generate(&WorldConfig::new(wseed, kind))).await??);
+        let world = Arc::new(
+            blocking(move || World::generate(&WorldConfig::new(wseed, kind)))
+                .await?
+                .map_err(world_error)?,
+        );
         let first = wi * opts.segments_per_world;
         let last = (first + opts.segments_per_world).min(opts.segments);
         let results: Vec<Result<SegmentRecord, LocalNavError>> = futures::stream::iter(first..last)
@@ -659,7 +668,7 @@ pub async fn evaluate(opts: EvalOptions) -> Result<Value, LocalNavError> {
     Ok(report(&records, &opts, t0.elapsed().as_secs_f64()))
 }
 
-/// `navi localnav evaluate`: `n` segments from `seed` with the default options.
+/// `navi eval localnav`: `n` segments from `seed` with the default options.
 pub async fn evaluate_segments(n: usize, seed: u64) -> Result<Value, LocalNavError> {
     evaluate(EvalOptions {
         segments: n,

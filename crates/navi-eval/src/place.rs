@@ -1,4 +1,5 @@
-//! Evaluation of place association on the built-in simulator (evaluator side).
+//! Evaluation of place association on the built-in simulator (evaluator side), and
+//! the train-scene renders the shipped vocabulary is built from.
 //!
 //! The simulator's privileged poses are used only to BUILD labelled pairs: where the
 //! two scans are taken and whether they are the same place. The association itself
@@ -16,12 +17,14 @@
 //! Same" (Ambiguous never advances the instruction), and the Ambiguous rate is
 //! reported separately.
 
-use crate::PlaceError;
-use crate::associate::{self, Thresholds};
-use crate::descriptor::{BowOrb, PlaceDescriptor};
-use crate::features::OrbParams;
-use crate::visit::{self, Visit};
 use navi_domain::{AnchorId, Association, RgbImage};
+use navi_place::PlaceError;
+use navi_place::associate::{self, Thresholds};
+use navi_place::descriptor::{
+    BowOrb, PlaceDescriptor, VOCAB_SCENES, VOCAB_SEED, VOCAB_VIEWS_PER_SCENE, Vocabulary,
+};
+use navi_place::features::OrbParams;
+use navi_place::visit::{self, Visit};
 use navi_sim::benchmark::{self, Split};
 use navi_world::{Pose, RenderConfig, Renderer, World};
 use rand::{Rng, SeedableRng};
@@ -101,6 +104,13 @@ pub fn train_views(seed: u64, scenes: u64, per_scene: usize) -> Result<Vec<RgbIm
         }
     }
     Ok(out)
+}
+
+/// Renders views of train scenes (never val_unseen) and builds the `bow-orb`
+/// vocabulary from them: the exact procedure behind the shipped file.
+pub fn vocabulary_from_train() -> Result<Vocabulary, PlaceError> {
+    let frames = train_views(VOCAB_SEED, VOCAB_SCENES, VOCAB_VIEWS_PER_SCENE)?;
+    Vocabulary::build_from_frames(&frames)
 }
 
 fn random_yaw(rng: &mut ChaCha8Rng) -> f32 {

@@ -1,9 +1,9 @@
 //! The `navi eval decompose --json` report: what navi-rules extracts from a file of
 //! R2R-CE episodes, and how much of the text it covers.
 
-use crate::error::ReasoningError;
-use crate::rules::{ClauseOutcome, decompose_traced};
 use navi_domain::{CompletionType, Direction};
+use navi_reasoning::ReasoningError;
+use navi_reasoning::rules::{ClauseOutcome, decompose_traced};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -1,13 +1,12 @@
-//! Evaluator-side figures: segmentation quality on rendered val_unseen views, and
+//! Perception's evaluator-side figures: segmentation quality on rendered val_unseen views, and
 //! Detect latency. This module uses the simulator's label maps to score the model;
 //! nothing here is on the serving path, and the labels never reach a backend.
 
-use crate::PerceptionError;
-use crate::backend::Registry;
-use crate::config::PerceptionConfig;
-use crate::navi_seg::{NaviSeg, NaviSegOptions};
-use crate::service::{PerceptionService, serve_service};
 use navi_domain::RgbImage;
+use navi_perception::navi_seg::{NaviSeg, NaviSegOptions};
+use navi_perception::{
+    PerceptionConfig, PerceptionError, PerceptionService, Registry, serve_service,
+};
 use navi_proto::v1;
 use navi_sim::benchmark::{self, Split};
 use navi_world::{Pose, RenderConfig, Renderer};
@@ -346,7 +345,7 @@ pub async fn bench(model_dir: Option<&Path>, iters: usize) -> Result<Value, Perc
         let phrases = phrases.clone();
         type Times = (Vec<f64>, Vec<f64>);
         tokio::task::spawn_blocking(move || -> Result<(Times, Times), PerceptionError> {
-            use crate::backend::Backend;
+            use navi_perception::Backend;
             let mut model = (Vec::with_capacity(iters), Vec::with_capacity(iters));
             let mut backend = (Vec::with_capacity(iters), Vec::with_capacity(iters));
             for k in 0..iters + 3 {
@@ -373,7 +372,7 @@ pub async fn bench(model_dir: Option<&Path>, iters: usize) -> Result<Value, Perc
     };
 
     // End to end over gRPC.
-    let mut registry = Registry::new(crate::navi_seg::NAME);
+    let mut registry = Registry::new(navi_perception::navi_seg::NAME);
     registry.register(seg.clone())?;
     let svc = PerceptionService::with_registry(cfg.clone(), registry)?;
     let listener = navi_service::runner::bind(&cfg.server).await?;

@@ -1,9 +1,9 @@
 //! Simulator evaluation through the real gRPC service: targets chosen in rendered
 //! views with privileged labels/depth (doorways, objects, corridor and open floor),
 //! frames rendered as the body executes the commands. The full >= 200 segment run
-//! is `navi-localnav evaluate` (or `navi_localnav::evaluate_segments`).
+//! is `navi eval localnav` (or `navi_eval::localnav::evaluate_segments`).
 
-use navi_localnav::eval::{EvalOptions, evaluate};
+use navi_eval::localnav::{EvalOptions, evaluate};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn servo_segments_arrive_one_camera_height_short() {

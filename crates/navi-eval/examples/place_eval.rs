@@ -1,8 +1,8 @@
 //! Place association figures, in release:
-//! `cargo run --release -p navi-place --example place_eval -- eval [pairs] [seed]`
-//! `cargo run --release -p navi-place --example place_eval -- calibrate [pairs] [seed]`
-//! `cargo run --release -p navi-place --example place_eval -- bench [anchors] [visits] [seed]`
-//! `cargo run --release -p navi-place --example place_eval -- dump train|val [pairs] [seed]`
+//! `cargo run --release -p navi-eval --example place_eval -- eval [pairs] [seed]`
+//! `cargo run --release -p navi-eval --example place_eval -- calibrate [pairs] [seed]`
+//! `cargo run --release -p navi-eval --example place_eval -- bench [anchors] [visits] [seed]`
+//! `cargo run --release -p navi-eval --example place_eval -- dump train|val [pairs] [seed]`
 //! (every pair's raw evidence under the default thresholds, for error analysis)
 
 fn main() -> anyhow::Result<()> {
@@ -12,7 +12,7 @@ fn main() -> anyhow::Result<()> {
     };
     let v = match args.first().map(String::as_str) {
         Some("calibrate") => {
-            let mut v = navi_place::calibrate(num(1, 600)? as usize, num(2, 2026)?)?;
+            let mut v = navi_eval::place::calibrate(num(1, 600)? as usize, num(2, 2026)?)?;
             if args.iter().all(|a| a != "--results")
                 && let Some(o) = v.as_object_mut()
             {
@@ -28,13 +28,13 @@ fn main() -> anyhow::Result<()> {
             };
             let t = navi_place::Thresholds::default();
             let results =
-                navi_place::evaluation::run_pairs(split, num(3, 2026)?, num(2, 500)? as usize, &t)?;
+                navi_eval::place::run_pairs(split, num(3, 2026)?, num(2, 500)? as usize, &t)?;
             serde_json::to_value(results)?
         }
         Some("bench") => {
-            navi_place::bench(num(1, 30)? as usize, num(2, 40)? as usize, num(3, 2026)?)?
+            navi_eval::place::bench(num(1, 30)? as usize, num(2, 40)? as usize, num(3, 2026)?)?
         }
-        _ => navi_place::evaluate(num(1, 500)? as usize, num(2, 2026)?)?,
+        _ => navi_eval::place::evaluate(num(1, 500)? as usize, num(2, 2026)?)?,
     };
     println!("{}", serde_json::to_string_pretty(&v)?);
     Ok(())

@@ -1,5 +1,5 @@
 //! The decomposition report over the 100 real OpenNav R2R-CE instructions.
-//! `cargo test -p navi-reasoning --test decompose_report -- --nocapture` prints it.
+//! `cargo test -p navi-eval --test decompose_report -- --nocapture` prints it.
 
 use std::path::PathBuf;
 
@@ -15,7 +15,7 @@ fn report_over_the_real_instructions() {
         eprintln!("skipping: {} is absent", path.display());
         return;
     }
-    let r = navi_reasoning::decompose_report(&path).expect("report");
+    let r = navi_eval::decompose_report(&path).expect("report");
     println!("{}", serde_json::to_string_pretty(&r).expect("json"));
     assert_eq!(r["instructions"], 100);
     assert_eq!(r["decomposed"], 100);
@@ -43,7 +43,7 @@ fn report_over_the_real_instructions() {
 
 #[test]
 fn report_counts_what_it_reads() {
-    let r = navi_reasoning::decompose_report_for(&[
+    let r = navi_eval::decompose_report_for(&[
         "Walk out of the bedroom and turn right. Stop at the wooden door.",
         "",
     ]);

@@ -8,11 +8,10 @@
 //! same frames also run through a segment session directly (no transport) for the
 //! compute share.
 
-use crate::config::LocalNavConfig;
-use crate::error::LocalNavError;
-use crate::eval::{EvalOptions, LocalServer, run_segments};
-use crate::segment::{SegmentParams, SegmentSession, SegmentStart, make_policy};
-use crate::wire::{Reply, StartRequest};
+use super::{EvalOptions, LocalServer, run_segments};
+use navi_localnav::segment::{SegmentParams, SegmentSession, SegmentStart, make_policy};
+use navi_localnav::wire::{FrameRequest, Reply, StartRequest};
+use navi_localnav::{LocalNavConfig, LocalNavError};
 use navi_proto::v1;
 use serde_json::{Value, json};
 use std::time::Instant;
@@ -67,7 +66,7 @@ fn compute_only(
                 continue;
             }
             for f in frames {
-                let fr = crate::wire::FrameRequest::try_from(f.clone())?;
+                let fr = FrameRequest::try_from(f.clone())?;
                 let t0 = Instant::now();
                 let rgb = navi_vision::decode(&fr.rgb, &limits).map_err(|source| {
                     LocalNavError::InvalidImage {

@@ -3,7 +3,7 @@
 
 #[test]
 fn a_small_evaluation_clears_a_floor() {
-    let v = navi_place::evaluate(40, 2026).expect("evaluation");
+    let v = navi_eval::place::evaluate(40, 2026).expect("evaluation");
     assert_eq!(v["pairs"], 40);
     for key in ["accuracy", "precision", "recall", "f1", "ambiguous_rate"] {
         assert!(v[key].is_number(), "{key} in {v}");
@@ -15,7 +15,7 @@ fn a_small_evaluation_clears_a_floor() {
 
 #[test]
 fn bench_reports_latency_per_visit() {
-    let v = navi_place::bench(5, 3, 2026).expect("bench");
+    let v = navi_eval::place::bench(5, 3, 2026).expect("bench");
     assert!(
         v["per_visit_ms"]["p50"].as_f64().unwrap_or(-1.0) > 0.0,
         "{v}"
@@ -25,10 +25,10 @@ fn bench_reports_latency_per_visit() {
 
 #[test]
 fn shipped_vocabulary_is_reproducible_from_train_scenes() {
-    let built = navi_place::Vocabulary::build_from_train().expect("build");
+    let built = navi_eval::place::vocabulary_from_train().expect("build");
     assert_eq!(
         built.to_bytes(),
         navi_place::descriptor::SHIPPED_VOCABULARY,
-        "regenerate with `cargo run --release -p navi-place --example place_vocab`"
+        "regenerate with `cargo run --release -p navi-eval --example place_vocab`"
     );
 }
