@@ -7,7 +7,7 @@
 //! anchor view, with positive depth, (3) a semantic check when both sides carry a
 //! signature. Same needs enough jointly verified inliers spread over enough views.
 //! The decision rule and its thresholds are in [`Thresholds`]; their defaults come
-//! from `calibrate` on train scenes (see `evaluation.rs`).
+//! from `calibrate` on train scenes (`navi_eval::place`, crates/navi-eval/src/place.rs).
 
 use crate::PlaceError;
 use crate::descriptor::dot;
