@@ -186,8 +186,8 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             .with_context(|| format!("--loop {kv:?}: the value is not JSON"))?;
         params[k.trim()] = v;
     }
-    let cfg = navi_orchestrator::sweep::agent_config(&backbone, &params)?;
-    let results = navi_orchestrator::runner::run_many(
+    let cfg = navi_eval::sweep::agent_config(&backbone, &params)?;
+    let results = navi_eval::runner::run_many(
         cluster.env.clone(),
         cluster.eval.clone(),
         cluster.services.clone(),
@@ -197,7 +197,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         concurrency,
     )
     .await;
-    let summary = navi_orchestrator::runner::summarise(&results);
+    let summary = navi_eval::runner::summarise(&results);
     std::fs::create_dir_all(&report_dir)
         .with_context(|| format!("creating {}", report_dir.display()))?;
     let stamp = std::time::SystemTime::now()
@@ -308,7 +308,7 @@ fn main() -> anyhow::Result<()> {
             what: Bench::Localnav { steps, json },
         } => {
             let report = rt
-                .block_on(navi_localnav::bench(steps))
+                .block_on(navi_eval::localnav::bench(steps))
                 .context("localnav bench")?;
             print_report(&report, json)
         }
@@ -321,14 +321,14 @@ fn main() -> anyhow::Result<()> {
                 },
         } => {
             let report = rt
-                .block_on(navi_localnav::evaluate_segments(segments, seed))
+                .block_on(navi_eval::localnav::evaluate_segments(segments, seed))
                 .context("localnav evaluation")?;
             print_report(&report, json)
         }
         Command::Eval {
             what: Eval::Place { pairs, seed, json },
         } => {
-            let report = navi_place::evaluate(pairs, seed).context("place evaluation")?;
+            let report = navi_eval::place::evaluate(pairs, seed).context("place evaluation")?;
             print_report(&report, json)
         }
         Command::Bench {
@@ -340,7 +340,7 @@ fn main() -> anyhow::Result<()> {
                 },
         } => {
             let report = rt
-                .block_on(navi_perception::bench(model_dir.as_deref(), iters))
+                .block_on(navi_eval::perception::bench(model_dir.as_deref(), iters))
                 .context("perception bench")?;
             print_report(&report, json)
         }
@@ -353,7 +353,7 @@ fn main() -> anyhow::Result<()> {
                     json,
                 },
         } => {
-            let report = navi_perception::evaluate(model_dir.as_deref(), images, seed)
+            let report = navi_eval::perception::evaluate(model_dir.as_deref(), images, seed)
                 .context("perception evaluation")?;
             print_report(&report, json)
         }
@@ -394,7 +394,7 @@ fn main() -> anyhow::Result<()> {
         Command::Eval {
             what: Eval::Decompose { episodes, json },
         } => {
-            let report = navi_reasoning::decompose_report(&episodes)
+            let report = navi_eval::decompose_report(&episodes)
                 .with_context(|| format!("decomposing {}", episodes.display()))?;
             print_report(&report, json)
         }
