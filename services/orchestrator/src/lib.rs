@@ -1,6 +1,7 @@
 //! The orchestrator: the Navi-Agent loop (decompose, select a target, move by point
-//! tracking, associate, verify, explore) over the service cluster, and the episode
-//! runner that scores finished episodes.
+//! tracking, associate, verify, explore) over the service cluster, and the sink that
+//! commits its cycles to the store. Scoring finished episodes is evaluation-side:
+//! the runner lives in navi-eval.
 //!
 //! The loop talks to a body only through the [`Body`] trait, whose simulator
 //! implementation holds an `Environment` client and nothing else: the loop has no way
