@@ -102,7 +102,13 @@ def init_params(rng: np.random.Generator, n_classes: int):
 
 
 def forward(p, x):
-    """x: [B,112,112,3] float in 0..1. Returns (seg logits [B,112,112,C], room logits [B,12])."""
+    """x: [B,112,112,3] float in 0..1. Returns (seg logits [B,112,112,C], room logits [B,12]).
+
+    The 1x1 head is written as a matrix product and the upsampling as a broadcast: the
+    same function as a 1x1 convolution and `repeat`, but XLA's CPU weight gradient of a
+    1x1 convolution at 112x112 took 0.7 s a step on its own (measured, batch 16), the
+    product's 0.04 s.
+    """
     import jax
     import jax.numpy as jnp
 
@@ -114,7 +120,8 @@ def forward(p, x):
         return y + p[name + ".b"]
 
     def up(h):
-        return jnp.repeat(jnp.repeat(h, 2, axis=1), 2, axis=2)
+        b, hh, ww, c = h.shape
+        return jnp.broadcast_to(h[:, :, None, :, None, :], (b, hh, 2, ww, 2, c)).reshape(b, 2 * hh, 2 * ww, c)
 
     relu = jax.nn.relu
     feats = {}
@@ -126,8 +133,10 @@ def forward(p, x):
     h = relu(conv("d3", jnp.concatenate([up(h), feats["e3b"]], axis=-1)))
     h = relu(conv("d2", jnp.concatenate([up(h), feats["e2b"]], axis=-1)))
     h = relu(conv("d1", jnp.concatenate([up(h), feats["e1"]], axis=-1)))
-    seg = conv("head", jnp.concatenate([up(h), feats["stem"]], axis=-1), pad=0)
-    return seg, room
+    hc = jnp.concatenate([up(h), feats["stem"]], axis=-1)
+    w = p["head.w"]
+    seg = (hc.reshape(-1, w.shape[2]) @ w.reshape(w.shape[2], w.shape[3])).reshape(hc.shape[:3] + (w.shape[3],))
+    return seg + p["head.b"], room
 
 
 def export_onnx(p, n_classes: int, path: Path, meta: dict):
@@ -240,6 +249,109 @@ def mean_iou(per_class: dict) -> float:
     return float(np.mean(vals)) if vals else 0.0
 
 
+def augment_batch(xs, ys, rooms, idx, rng: np.random.Generator, strength: str):
+    """One augmented batch: uint8 views -> float [B,112,112,3] in 0..1, labels, rooms.
+
+    `basic` is the original recipe (flip, gain/bias, noise). `strong` adds what another
+    renderer changes: per-channel colour gain, hue rotation, saturation, contrast and
+    gamma, a small scale/crop jitter (labels resampled nearest), blur, JPEG round trip.
+    """
+    from PIL import Image, ImageFilter
+    import io
+
+    n = len(idx)
+    x = xs[idx].astype(np.float32) / 255.0
+    y = ys[idx].copy()
+    flip = rng.random(n) < 0.5
+    x[flip] = x[flip, :, ::-1]
+    y[flip] = y[flip, :, ::-1]
+    if strength == "strong":
+        for i in range(n):
+            if rng.random() < 0.5:  # zoom in: crop 80..100 % of the side, resize back
+                side = int(round(SIZE * rng.uniform(0.8, 1.0)))
+                oy, ox = rng.integers(0, SIZE - side + 1, 2)
+                im = Image.fromarray((x[i, oy:oy + side, ox:ox + side] * 255).astype(np.uint8))
+                x[i] = np.asarray(im.resize((SIZE, SIZE), Image.BILINEAR), np.float32) / 255.0
+                src = (np.arange(SIZE) * side / SIZE + side / (2 * SIZE)).astype(np.int64)
+                y[i] = y[i, oy:oy + side, ox:ox + side][src[:, None], src[None, :]]
+        # Hue rotation about the grey axis, saturation, per-channel gain.
+        ang = rng.uniform(-0.6, 0.6, n)
+        sat = rng.uniform(0.6, 1.4, n)
+        gain = rng.uniform(0.8, 1.2, (n, 3))
+        g = np.full((3, 3), 1.0 / 3.0)
+        for i in range(n):
+            c, sn = np.cos(ang[i]), np.sin(ang[i])
+            k = np.array([[0, -1, 1], [1, 0, -1], [-1, 1, 0]]) / np.sqrt(3.0)
+            rot = np.eye(3) * c + k * sn + g * (1 - c)  # Rodrigues about (1,1,1)
+            m = (g + sat[i] * (rot - g)) * gain[i][None, :]
+            x[i] = x[i] @ m.T.astype(np.float32)
+        mean = x.mean(axis=(1, 2, 3), keepdims=True)
+        contrast = rng.uniform(0.7, 1.3, (n, 1, 1, 1)).astype(np.float32)
+        x = (x - mean) * contrast + mean
+        x = np.clip(x, 0.0, 1.0) ** rng.uniform(0.7, 1.4, (n, 1, 1, 1)).astype(np.float32)
+    bias = rng.uniform(-0.08 if strength == "strong" else -0.06, 0.08 if strength == "strong" else 0.06,
+                       (n, 1, 1, 1)).astype(np.float32)
+    if strength != "strong":
+        x = x * rng.uniform(0.8, 1.2, (n, 1, 1, 1)).astype(np.float32)
+    noise = rng.uniform(0.0, (12.0 if strength == "strong" else 8.0) / 255.0, (n, 1, 1, 1)).astype(np.float32)
+    x = np.clip(x + bias + rng.standard_normal(x.shape).astype(np.float32) * noise, 0.0, 1.0)
+    if strength == "strong":
+        for i in range(n):
+            blur = rng.random() < 0.3
+            jpeg = rng.random() < 0.4
+            if not (blur or jpeg):
+                continue
+            im = Image.fromarray((x[i] * 255 + 0.5).astype(np.uint8))
+            if blur:
+                im = im.filter(ImageFilter.GaussianBlur(rng.uniform(0.3, 1.2)))
+            if jpeg:
+                buf = io.BytesIO()
+                im.save(buf, "JPEG", quality=int(rng.integers(30, 90)))
+                im = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+            x[i] = np.asarray(im, np.float32) / 255.0
+    return x, y, rooms[idx]
+
+
+def batch_indices(tr: np.ndarray, batch: int, seed: int, step: int) -> np.ndarray:
+    """The images of step `step`: a fixed function of (seed, step), so a resumed run
+    draws exactly the batches the uninterrupted run would have drawn."""
+    per_epoch = max(len(tr) // batch, 1)
+    epoch, k = divmod(step, per_epoch)
+    order = np.random.default_rng([seed, epoch, 1]).permutation(tr)
+    return order[k * batch:(k + 1) * batch]
+
+
+def save_checkpoint(path: Path, step: int, params, state, best, sig: dict, log: list):
+    import jax
+
+    leaves = jax.tree_util.tree_leaves((params, state))
+    arrays = {f"leaf{i:04d}": np.asarray(v) for i, v in enumerate(leaves)}
+    if best is not None:
+        arrays.update({f"best.{k}": np.asarray(v) for k, v in best["params"].items()})
+    meta = {"step": step, "signature": sig, "log": log,
+            "best": None if best is None else {k: v for k, v in best.items() if k != "params"}}
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, params, state, sig: dict):
+    import jax
+    import jax.numpy as jnp
+
+    z = np.load(path)
+    meta = json.loads(bytes(z["meta"]).decode())
+    if meta["signature"] != sig:
+        return None
+    leaves, treedef = jax.tree_util.tree_flatten((params, state))
+    new = [jnp.asarray(z[f"leaf{i:04d}"]).astype(l.dtype) for i, l in enumerate(leaves)]
+    params, state = jax.tree_util.tree_unflatten(treedef, new)
+    best = meta["best"]
+    if best is not None:
+        best["params"] = {k[5:]: z[k] for k in z.files if k.startswith("best.")}
+    return meta["step"], params, state, best, meta.get("log", [])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True, help="folder written by navi-sim export-dataset")
@@ -250,9 +362,18 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--holdout-scenes", type=int, default=4)
     ap.add_argument("--limit", type=int, default=None, help="read only the first N images (smoke runs)")
-    ap.add_argument("--max-minutes", type=float, default=90.0, help="stop training after this much wall time")
+    ap.add_argument("--max-minutes", type=float, default=90.0,
+                    help="stop this invocation after this much training wall time (a rerun resumes)")
     ap.add_argument("--init-onnx", type=Path, default=None,
                     help="start from the weights of an earlier navi-seg.onnx of the same architecture")
+    ap.add_argument("--augment", choices=["basic", "strong"], default="strong",
+                    help="basic: flips, gain/bias, noise (v1); strong: + colour, hue, contrast, gamma, "
+                         "crop jitter, blur, JPEG")
+    ap.add_argument("--work", type=Path, default=None,
+                    help="checkpoint folder (default DATA/checkpoints); a rerun with the same arguments resumes")
+    ap.add_argument("--ckpt-minutes", type=float, default=5.0, help="checkpoint every this many minutes")
+    ap.add_argument("--eval-every", type=int, default=250,
+                    help="score the held-out train scenes every N steps; the best scoring weights are exported")
     args = ap.parse_args()
 
     import jax
@@ -289,6 +410,28 @@ def main() -> int:
     opt = optax.adamw(sched, weight_decay=1e-4)
     state = opt.init(params)
 
+    # What must match for a checkpoint to be continued (not --max-minutes, not --out).
+    sig = {"data": str(args.data.resolve()), "images": len(xs), "epochs": args.epochs, "batch": args.batch,
+           "lr": args.lr, "seed": args.seed, "holdout": args.holdout_scenes, "augment": args.augment,
+           "init": None if args.init_onnx is None else hashlib.sha256(args.init_onnx.read_bytes()).hexdigest()}
+    work = args.work or args.data / "checkpoints"
+    work.mkdir(parents=True, exist_ok=True)
+    ckpt = work / "train-state.npz"
+    start = 0
+    eval_log = []
+    best = None  # {"step", "miou", "room_accuracy", "params"}
+    if ckpt.exists():
+        got = load_checkpoint(ckpt, params, state, sig)
+        if got is None:
+            moved = ckpt.with_name(f"train-state.{int(time.time())}.npz")
+            os.replace(ckpt, moved)
+            print(f"{ckpt} was written with other arguments; kept as {moved}, starting afresh", flush=True)
+        else:
+            start, params, state, best, eval_log = got
+            print(f"resuming from {ckpt} at step {start}"
+                  + (f" (best so far: step {best['step']}, held-out mIoU {best['miou']:.3f})" if best else ""),
+                  flush=True)
+
     def loss_fn(p, x, y, room):
         seg, rl = forward(p, x)
         logp = jax.nn.log_softmax(seg, axis=-1)
@@ -311,18 +454,6 @@ def main() -> int:
         seg, rl = forward(p, x)
         return jnp.argmax(seg, axis=-1).astype(jnp.uint8), jnp.argmax(rl, axis=-1)
 
-    def augment(idx):
-        x = xs[idx].astype(np.float32) / 255.0
-        y = ys[idx].copy()
-        flip = rng.random(len(idx)) < 0.5
-        x[flip] = x[flip, :, ::-1]
-        y[flip] = y[flip, :, ::-1]
-        gain = rng.uniform(0.8, 1.2, (len(idx), 1, 1, 1)).astype(np.float32)
-        bias = rng.uniform(-0.06, 0.06, (len(idx), 1, 1, 1)).astype(np.float32)
-        noise = rng.uniform(0.0, 8.0 / 255.0, (len(idx), 1, 1, 1)).astype(np.float32)
-        x = x * gain + bias + rng.standard_normal(x.shape).astype(np.float32) * noise
-        return np.clip(x, 0.0, 1.0), y, rooms[idx]
-
     def evaluate(p, idx):
         conf = np.zeros((n_classes, n_classes), np.int64)
         room_ok = room_n = 0
@@ -341,31 +472,73 @@ def main() -> int:
             "per_class": per,
         }
 
-    print(f"training {steps} steps of {args.batch} ({args.epochs} epochs)", flush=True)
+    # Batches are made (and augmented) in a background thread while XLA runs the step;
+    # each is a fixed function of (seed, step), so resuming draws the same batches.
+    import queue
+    import threading
+
+    batches: queue.Queue = queue.Queue(maxsize=3)
+    stop_feed = threading.Event()
+
+    def feed():
+        for i in range(start, steps):
+            if stop_feed.is_set():
+                return
+            b = batch_indices(tr, args.batch, args.seed, i)
+            item = augment_batch(xs, ys, rooms, b, np.random.default_rng([args.seed, i, 2]), args.augment)
+            while not stop_feed.is_set():
+                try:
+                    batches.put(item, timeout=1.0)
+                    break
+                except queue.Full:
+                    pass
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+
+    print(f"training {steps} steps of {args.batch} ({args.epochs} epochs), from step {start}; "
+          f"augment {args.augment}; checkpoints in {work}", flush=True)
     t_train = time.time()
-    done = 0
-    order = rng.permutation(tr)
-    pos = 0
-    for it in range(steps):
-        if pos + args.batch > len(order):
-            order, pos = rng.permutation(tr), 0
-        b = order[pos:pos + args.batch]
-        pos += args.batch
-        x, y, r = augment(b)
+    t_ckpt = time.time()
+    done = start
+    for it in range(start, steps):
+        x, y, r = batches.get()
         params, state, loss, (sl, rl) = step(params, state, jnp.asarray(x), jnp.asarray(y), jnp.asarray(r))
         done = it + 1
         if it % 100 == 0 or it == steps - 1:
             el = time.time() - t_train
             print(f"step {it:5d}/{steps} loss {float(loss):.3f} seg {float(sl):.3f} room {float(rl):.3f} "
-                  f"{el / done:.2f} s/step {el / 60:.1f} min", flush=True)
-        if (time.time() - t_train) / 60 > args.max_minutes:
-            print(f"stopping at step {done}: --max-minutes reached", flush=True)
+                  f"{el / (done - start):.2f} s/step {el / 60:.1f} min", flush=True)
+        if len(va) and args.eval_every and (done % args.eval_every == 0 or done == steps):
+            m = evaluate(params, va)
+            eval_log.append({"step": done, "miou": round(m["miou"], 4), "room_accuracy": round(m["room_accuracy"], 4)})
+            better = best is None or m["miou"] > best["miou"]
+            print(f"  held-out at step {done}: mIoU {m['miou']:.3f} room acc {m['room_accuracy']:.3f}"
+                  + (" (best)" if better else ""), flush=True)
+            if better:
+                best = {"step": done, "miou": m["miou"], "room_accuracy": m["room_accuracy"],
+                        "params": {k: np.asarray(v) for k, v in params.items()}}
+        stop_now = (time.time() - t_train) / 60 > args.max_minutes
+        if stop_now or done == steps or (time.time() - t_ckpt) / 60 > args.ckpt_minutes:
+            save_checkpoint(ckpt, done, params, state, best, sig, eval_log)
+            t_ckpt = time.time()
+        if stop_now:
+            print(f"stopping at step {done}: --max-minutes reached (rerun the same command to resume)", flush=True)
             break
+    stop_feed.set()
     train_minutes = (time.time() - t_train) / 60
 
+    last_metrics = evaluate(params, va) if len(va) else None
+    if last_metrics:
+        print(f"held-out train scenes, last weights (step {done}): mIoU {last_metrics['miou']:.3f} pixel acc "
+              f"{last_metrics['pixel_accuracy']:.3f} room acc {last_metrics['room_accuracy']:.3f}", flush=True)
+    chosen = done
+    if best is not None and last_metrics is not None and best["miou"] > last_metrics["miou"]:
+        params = jax.tree_util.tree_map(jnp.asarray, best["params"])
+        chosen = best["step"]
     held_metrics = evaluate(params, va) if len(va) else None
     if held_metrics:
-        print(f"held-out train scenes: mIoU {held_metrics['miou']:.3f} pixel acc "
+        print(f"exporting the weights of step {chosen}: held-out mIoU {held_metrics['miou']:.3f} pixel acc "
               f"{held_metrics['pixel_accuracy']:.3f} room acc {held_metrics['room_accuracy']:.3f}", flush=True)
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -400,11 +573,15 @@ def main() -> int:
             "data": f"navi-sim export-dataset --split train ({len(tr)} images for training, "
                     f"{len(va)} from {len(held)} held-out train scenes)",
             "steps": done,
+            "exported_step": chosen,
             "batch": args.batch,
             "epochs": round(done * args.batch / max(len(tr), 1), 2),
+            "augment": args.augment,
+            "init_onnx_sha256": sig["init"],
             "lr": args.lr,
             "seed": args.seed,
-            "minutes": round(train_minutes, 1),
+            "minutes_this_run": round(train_minutes, 1),
+            "held_out_log": eval_log,
             "machine": f"{platform.machine()}, {os.cpu_count()} cpus, jax {jax.__version__}",
         },
         "metrics": {"held_out_train_scenes": held_metrics},
