@@ -249,7 +249,7 @@ def mean_iou(per_class: dict) -> float:
     return float(np.mean(vals)) if vals else 0.0
 
 
-def augment_batch(xs, ys, rooms, idx, rng: np.random.Generator, strength: str):
+def augment_batch(xs, ys, rooms, idx, rng: np.random.Generator, strength: str, crop: int = SIZE):
     """One augmented batch: uint8 views -> float [B,112,112,3] in 0..1, labels, rooms.
 
     `basic` is the original recipe (flip, gain/bias, noise). `strong` adds what another
@@ -309,7 +309,11 @@ def augment_batch(xs, ys, rooms, idx, rng: np.random.Generator, strength: str):
                 im.save(buf, "JPEG", quality=int(rng.integers(30, 90)))
                 im = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
             x[i] = np.asarray(im, np.float32) / 255.0
-    return x, y, rooms[idx]
+    if crop < SIZE:  # a random crop-by-crop window of every view (the network is convolutional)
+        oy, ox = rng.integers(0, SIZE - crop + 1, (2, n))
+        x = np.stack([x[i, oy[i]:oy[i] + crop, ox[i]:ox[i] + crop] for i in range(n)])
+        y = np.stack([y[i, oy[i]:oy[i] + crop, ox[i]:ox[i] + crop] for i in range(n)])
+    return np.ascontiguousarray(x), np.ascontiguousarray(y), rooms[idx]
 
 
 def batch_indices(tr: np.ndarray, batch: int, seed: int, step: int) -> np.ndarray:
@@ -369,12 +373,17 @@ def main() -> int:
     ap.add_argument("--augment", choices=["basic", "strong"], default="strong",
                     help="basic: flips, gain/bias, noise (v1); strong: + colour, hue, contrast, gamma, "
                          "crop jitter, blur, JPEG")
+    ap.add_argument("--train-crop", type=int, default=SIZE,
+                    help="train on random crops of this side (a multiple of 16; fewer pixels a step); "
+                         "evaluation and export stay at 112")
     ap.add_argument("--work", type=Path, default=None,
                     help="checkpoint folder (default DATA/checkpoints); a rerun with the same arguments resumes")
     ap.add_argument("--ckpt-minutes", type=float, default=5.0, help="checkpoint every this many minutes")
     ap.add_argument("--eval-every", type=int, default=250,
                     help="score the held-out train scenes every N steps; the best scoring weights are exported")
     args = ap.parse_args()
+    if args.train_crop % 16 or not 16 <= args.train_crop <= SIZE:
+        ap.error(f"--train-crop must be a multiple of 16 in 16..{SIZE}")
 
     import jax
     import jax.numpy as jnp
@@ -413,6 +422,7 @@ def main() -> int:
     # What must match for a checkpoint to be continued (not --max-minutes, not --out).
     sig = {"data": str(args.data.resolve()), "images": len(xs), "epochs": args.epochs, "batch": args.batch,
            "lr": args.lr, "seed": args.seed, "holdout": args.holdout_scenes, "augment": args.augment,
+           "crop": args.train_crop,
            "init": None if args.init_onnx is None else hashlib.sha256(args.init_onnx.read_bytes()).hexdigest()}
     work = args.work or args.data / "checkpoints"
     work.mkdir(parents=True, exist_ok=True)
@@ -485,7 +495,8 @@ def main() -> int:
             if stop_feed.is_set():
                 return
             b = batch_indices(tr, args.batch, args.seed, i)
-            item = augment_batch(xs, ys, rooms, b, np.random.default_rng([args.seed, i, 2]), args.augment)
+            item = augment_batch(xs, ys, rooms, b, np.random.default_rng([args.seed, i, 2]), args.augment,
+                                 args.train_crop)
             while not stop_feed.is_set():
                 try:
                     batches.put(item, timeout=1.0)
@@ -577,6 +588,7 @@ def main() -> int:
             "batch": args.batch,
             "epochs": round(done * args.batch / max(len(tr), 1), 2),
             "augment": args.augment,
+            "train_crop": args.train_crop,
             "init_onnx_sha256": sig["init"],
             "lr": args.lr,
             "seed": args.seed,
