@@ -6,6 +6,8 @@
 #
 # Environment: IMAGES (default 8000), WORK (default .navi/seg-train), and any extra
 # train.py options in TRAIN_ARGS (e.g. TRAIN_ARGS="--max-minutes 45").
+# Checkpoints go to $WORK/checkpoints every 5 minutes: rerunning with the same
+# TRAIN_ARGS resumes where the last run stopped (other arguments start afresh).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 OUT="${1:-$ROOT/assets/navi-seg}"
