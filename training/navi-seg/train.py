@@ -370,7 +370,7 @@ def main() -> int:
                     help="stop this invocation after this much training wall time (a rerun resumes)")
     ap.add_argument("--init-onnx", type=Path, default=None,
                     help="start from the weights of an earlier navi-seg.onnx of the same architecture")
-    ap.add_argument("--augment", choices=["basic", "strong"], default="strong",
+    ap.add_argument("--augment", choices=["basic", "strong"], default="basic",
                     help="basic: flips, gain/bias, noise (v1); strong: + colour, hue, contrast, gamma, "
                          "crop jitter, blur, JPEG")
     ap.add_argument("--train-crop", type=int, default=SIZE,
