@@ -270,6 +270,16 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         );
         println!("report: {}", report_path.display());
     }
+    // An errored episode is a failure in every mean above, and the run is not a
+    // clean measurement: say so in the exit status, so that scripts and sweeps notice.
+    if summary.errors > 0 {
+        anyhow::bail!(
+            "{} of {} episodes ended in an error (counted as failures above; the causes are in {})",
+            summary.errors,
+            summary.episodes,
+            report_path.display()
+        );
+    }
     Ok(())
 }
 

@@ -64,6 +64,38 @@ fn navi_rejects_an_unknown_navi_variable_naming_it() {
     );
 }
 
+#[test]
+fn navi_run_exits_non_zero_when_an_episode_errors() {
+    let dir = std::env::temp_dir().join(format!("navi-run-errors-{}", std::process::id()));
+    let out = navi_without_navi_env()
+        .args([
+            "run",
+            "--split",
+            "train",
+            "--limit",
+            "1",
+            "--backbone",
+            "no-such-backbone",
+        ])
+        .arg("--report-dir")
+        .arg(&dir)
+        .stdin(Stdio::null())
+        .output()
+        .expect("navi run");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stdout.contains("(1 errors)"), "{stdout}");
+    assert!(
+        !out.status.success(),
+        "an errored episode must fail the run: {stdout}"
+    );
+    assert!(
+        stderr.contains("1 of 1 episodes ended in an error"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 mod procs;
 
 use opentelemetry_proto::tonic::collector::trace::v1::trace_service_server::{
