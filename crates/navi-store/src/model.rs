@@ -207,13 +207,16 @@ pub struct EdgeRow {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DecisionRow {
+    /// "select", "associate", "verify", "explore", "backtrack", "stop", ...
     pub kind: String,
+    /// The outcome ("commit", "same", "view 3", ...).
     pub outcome: String,
     pub rationale: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CallRow {
+    /// "decompose", "rank_views", "refine", "verify", "describe".
     pub call: String,
     pub backbone: String,
     pub model: String,
@@ -227,8 +230,11 @@ pub struct CallRow {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TimingRow {
+    /// "select", "execute", "anchor" (scan, BuildVisit, Associate), "verify",
+    /// "backtrack".
     pub phase: String,
     pub wall_ms: u32,
+    /// Actions taken in the phase (per-step latency of "execute").
     pub steps: u32,
 }
 

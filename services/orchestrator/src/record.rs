@@ -33,31 +33,6 @@ pub struct EdgeRecord {
     pub keyframes_jpeg: Vec<Vec<u8>>,
 }
 
-/// A decision of the loop with its rationale.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct DecisionRecord {
-    /// "select", "associate", "verify", "explore", "backtrack", "stop".
-    pub kind: String,
-    /// The outcome ("commit", "same", "view 3", ...).
-    pub outcome: String,
-    pub rationale: String,
-}
-
-/// One call to the reasoning service (a VLM call, or navi-rules).
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct CallRecord {
-    /// "decompose", "rank_views", "refine", "verify", "describe".
-    pub call: String,
-    pub backbone: String,
-    pub model: String,
-    pub prompt_version: String,
-    pub latency_ms: u32,
-    pub input_tokens: u32,
-    pub output_tokens: u32,
-    pub cost_usd: f64,
-    pub cache_hit: bool,
-}
-
 /// A sub-goal of the decomposition (recorded once, with the cycle that follows the
 /// decomposition).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -79,16 +54,12 @@ pub struct VisitRecord {
     pub views_jpeg: Vec<Vec<u8>>,
 }
 
-/// Wall time of one phase of the cycle, for the latency table of the report.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct TimingRecord {
-    /// "select" (target selection), "execute" (local execution), "anchor" (scan,
-    /// BuildVisit, Associate, graph update), "verify", "backtrack".
-    pub phase: String,
-    pub wall_ms: u32,
-    /// Actions taken in the phase (per-step latency of "execute").
-    pub steps: u32,
-}
+/// A decision of the loop, one call to the reasoning service and the wall time of
+/// one phase are recorded in the shape the store keeps them (the same fields, so
+/// nothing maps one into the other).
+pub use navi_store::{
+    CallRow as CallRecord, DecisionRow as DecisionRecord, TimingRow as TimingRecord,
+};
 
 /// Everything one cycle produced.
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
@@ -259,39 +230,9 @@ pub fn cycle_row(r: &CycleRecord, extras: &CycleExtras) -> CycleRow {
                 keyframes_jpeg: e.keyframes_jpeg.clone(),
             })
             .collect(),
-        decisions: r
-            .decisions
-            .iter()
-            .map(|d| navi_store::DecisionRow {
-                kind: d.kind.clone(),
-                outcome: d.outcome.clone(),
-                rationale: d.rationale.clone(),
-            })
-            .collect(),
-        calls: r
-            .calls
-            .iter()
-            .map(|c| navi_store::CallRow {
-                call: c.call.clone(),
-                backbone: c.backbone.clone(),
-                model: c.model.clone(),
-                prompt_version: c.prompt_version.clone(),
-                latency_ms: c.latency_ms,
-                input_tokens: c.input_tokens,
-                output_tokens: c.output_tokens,
-                cost_usd: c.cost_usd,
-                cache_hit: c.cache_hit,
-            })
-            .collect(),
-        timings: extras
-            .timings
-            .iter()
-            .map(|t| navi_store::TimingRow {
-                phase: t.phase.clone(),
-                wall_ms: t.wall_ms,
-                steps: t.steps,
-            })
-            .collect(),
+        decisions: r.decisions.clone(),
+        calls: r.calls.clone(),
+        timings: extras.timings.clone(),
     }
 }
 
@@ -339,30 +280,8 @@ pub fn cycle_record(row: &CycleRow) -> Result<CycleRecord, StoredCycleError> {
                 })
             })
             .collect::<Result<_, StoredCycleError>>()?,
-        decisions: row
-            .decisions
-            .iter()
-            .map(|d| DecisionRecord {
-                kind: d.kind.clone(),
-                outcome: d.outcome.clone(),
-                rationale: d.rationale.clone(),
-            })
-            .collect(),
-        calls: row
-            .calls
-            .iter()
-            .map(|c| CallRecord {
-                call: c.call.clone(),
-                backbone: c.backbone.clone(),
-                model: c.model.clone(),
-                prompt_version: c.prompt_version.clone(),
-                latency_ms: c.latency_ms,
-                input_tokens: c.input_tokens,
-                output_tokens: c.output_tokens,
-                cost_usd: c.cost_usd,
-                cache_hit: c.cache_hit,
-            })
-            .collect(),
+        decisions: row.decisions.clone(),
+        calls: row.calls.clone(),
         snapshot: row.snapshot.clone(),
     })
 }
