@@ -35,6 +35,7 @@ pub async fn evaluate(
         vlm_concurrency: 8,
         emulator_evidence: true,
         oracle_perception: world.oracle_perception,
+        backbones: Vec::new(),
     })
     .await?;
     let (mut errors, mut walked) = (Vec::new(), Vec::new());

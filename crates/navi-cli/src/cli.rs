@@ -152,6 +152,11 @@ pub enum Eval {
         segments: usize,
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Worlds in flat colours (no texture).
+        #[arg(long)]
+        plain_surfaces: bool,
+        #[arg(long, value_enum, default_value_t = Collisions::Slide)]
+        collisions: Collisions,
         #[arg(long)]
         json: bool,
     },
@@ -305,6 +310,10 @@ pub struct WorldArgs {
     /// maps of the frames it rendered, behind the same Perception contract.
     #[arg(long)]
     pub oracle_perception: bool,
+    /// Every surface in one flat colour (no texture): the agent on untextured worlds,
+    /// where point tracking and place matching find few features.
+    #[arg(long)]
+    pub plain_surfaces: bool,
 }
 
 impl Default for WorldArgs {
@@ -315,6 +324,7 @@ impl Default for WorldArgs {
             collisions: Collisions::Slide,
             actuation_noise: None,
             oracle_perception: false,
+            plain_surfaces: false,
         }
     }
 }
@@ -343,6 +353,7 @@ impl WorldArgs {
         sim.seed = self.seed;
         sim.turn_step_deg = self.turn_step_deg;
         sim.sliding = self.collisions == Collisions::Slide;
+        sim.plain_surfaces = self.plain_surfaces;
         let (f, t) = self.actuation_noise.unwrap_or((0.0, 0.0));
         sim.actuation_forward_std_m = f;
         sim.actuation_turn_std_deg = t;
@@ -366,6 +377,9 @@ impl WorldArgs {
         }
         if self.oracle_perception {
             parts.push("perception=oracle".to_string());
+        }
+        if self.plain_surfaces {
+            parts.push("surfaces=plain".to_string());
         }
         parts.join(",")
     }

@@ -31,6 +31,33 @@ pub struct ClusterOptions {
     /// from the simulator's label maps of the frames it rendered, behind the same
     /// Perception contract, so the agent side is unchanged.
     pub oracle_perception: bool,
+    /// Backbones of the form `emulator+STYLE`, besides `emulator`: the emulator's
+    /// model writing its (correct) answers in reply style STYLE
+    /// (`navi_reasoning::emulator::StyleSpec`: `fenced`, `two_objects!`,
+    /// `refusal@verify_progress`, ...), so that a sweep compares backbones that
+    /// differ only in how their replies are written (issue 22). Other names are
+    /// ignored here (the reasoning service refuses unknown backbones).
+    pub backbones: Vec<String>,
+}
+
+/// The prefix of the emulator's reply-style backbones.
+pub const STYLED_EMULATOR: &str = "emulator+";
+
+/// The styled emulator backbones among `names`, as (name, style), each style checked.
+pub fn styled_backbones(names: &[String]) -> anyhow::Result<Vec<(String, String)>> {
+    let mut out = Vec::new();
+    for name in names {
+        let Some(style) = name.strip_prefix(STYLED_EMULATOR) else {
+            continue;
+        };
+        style
+            .parse::<navi_reasoning::emulator::StyleSpec>()
+            .map_err(|e| anyhow::anyhow!("backbone {name:?}: {e}"))?;
+        if !out.iter().any(|(n, _)| n == name) {
+            out.push((name.clone(), style.to_string()));
+        }
+    }
+    Ok(out)
 }
 
 impl Default for ClusterOptions {
@@ -44,6 +71,7 @@ impl Default for ClusterOptions {
             vlm_concurrency: 8,
             emulator_evidence: true,
             oracle_perception: false,
+            backbones: Vec::new(),
         }
     }
 }
@@ -136,6 +164,7 @@ impl Cluster {
                     .max_decoding_message_size(MAX_MSG)
                     .max_encoding_message_size(MAX_MSG),
                 perception: perception.clone(),
+                policy: Default::default(),
             },
             perception,
             stops: Vec::new(),
@@ -237,6 +266,15 @@ impl Cluster {
         );
         backbone.max_concurrency = opts.vlm_concurrency.max(1);
         rcfg.backbones.push(backbone);
+        for (name, style) in styled_backbones(&opts.backbones)? {
+            let mut b = navi_reasoning::BackboneConfig::openai(
+                &name,
+                &format!("http://{emu_addr}/v1"),
+                &format!("{}+{style}", emulator.model),
+            );
+            b.max_concurrency = opts.vlm_concurrency.max(1);
+            rcfg.backbones.push(b);
+        }
         spawn!("reasoning", |stop| navi_reasoning::run(rcfg, l, stop));
 
         let (l, a) = listener().await?;
@@ -280,6 +318,7 @@ impl Cluster {
                 .max_decoding_message_size(MAX_MSG)
                 .max_encoding_message_size(MAX_MSG),
             perception: perception.clone(),
+            policy: Default::default(),
         };
         Ok(Cluster {
             addrs,

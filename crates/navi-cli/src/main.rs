@@ -150,6 +150,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
                 vlm_concurrency: 8,
                 emulator_evidence: true,
                 oracle_perception: world.oracle_perception,
+                backbones: vec![backbone.clone()],
             })
             .await?
         }
@@ -245,9 +246,13 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             );
         }
         println!(
-            "\n{} episodes ({} errors), hops {hops}{}: SR {}  OSR {}  NE {} m  SPL {}  ({} VLM calls, {:.1} s)",
+            "\n{} episodes ({} errors{}), hops {hops}{}: SR {}  OSR {}  NE {} m  SPL {}  ({} VLM calls, {:.1} s)",
             summary.episodes,
             summary.errors,
+            match summary.retried {
+                0 => String::new(),
+                n => format!(", {n} resumed after a service outage"),
+            },
             match world.label() {
                 l if l.is_empty() => String::new(),
                 l => format!(", {l}"),
@@ -327,11 +332,18 @@ fn main() -> anyhow::Result<()> {
                 Eval::Localnav {
                     segments,
                     seed,
+                    plain_surfaces,
+                    collisions,
                     json,
                 },
         } => {
             let report = rt
-                .block_on(navi_eval::localnav::evaluate_segments(segments, seed))
+                .block_on(navi_eval::localnav::evaluate_segments(
+                    segments,
+                    seed,
+                    plain_surfaces,
+                    collisions == navi_cli::cli::Collisions::Stop,
+                ))
                 .context("localnav evaluation")?;
             print_report(&report, json)
         }

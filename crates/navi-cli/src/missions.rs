@@ -113,6 +113,7 @@ pub async fn serve(a: ServeArgs) -> anyhow::Result<()> {
         vlm_concurrency: 8,
         emulator_evidence: true,
         oracle_perception: false,
+        backbones: Vec::new(),
     })
     .await?;
     for (name, addr) in &cluster.addrs {

@@ -133,6 +133,10 @@ pub struct Setup {
     /// The built-in simulator's protocol, noise and perception mode.
     #[serde(default)]
     pub world: crate::cli::WorldArgs,
+    /// The sweep's backbones (the in-process cluster registers the styled emulator
+    /// ones, `emulator+STYLE`).
+    #[serde(default)]
+    pub backbones: Vec<String>,
 }
 
 /// A store URL fit for output: its password (from NAVI_DATABASE_URL, say) replaced.
@@ -212,6 +216,7 @@ pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result
                 vlm_concurrency: 8,
                 emulator_evidence: true,
                 oracle_perception: setup.world.oracle_perception,
+                backbones: setup.backbones.clone(),
             })
             .await
         }
@@ -265,6 +270,7 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         max_actions: args.max_actions,
         cluster: args.cluster.clone(),
         world: args.world.clone(),
+        backbones: args.backbones.clone(),
     };
     let cfg = worker_config(
         format!("sweep-{}", std::process::id()),
@@ -622,6 +628,19 @@ fn tables(r: &SweepReport) -> Tables {
                 },
                 format!("{:.4}", t.cost_usd),
                 format!("{:.1}", t.mean_wall_time_s),
+                format!("{:.3}", t.replies.repairs_per_call),
+                format!(
+                    "{} / {}",
+                    t.replies.extra_input_tokens, t.replies.extra_output_tokens
+                ),
+                match t.replies.failures.as_slice() {
+                    [] => "-".into(),
+                    f => f
+                        .iter()
+                        .map(|(c, n)| format!("{c} {n}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                },
             ]
         })
         .collect();
@@ -684,6 +703,9 @@ fn tables(r: &SweepReport) -> Tables {
                 "tokens in / out",
                 "cost $",
                 "wall s",
+                "repairs / call",
+                "extra tokens in / out",
+                "reply failures",
             ],
             results,
         ),

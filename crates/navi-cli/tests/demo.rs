@@ -3,14 +3,19 @@
 
 use navi_cli::cluster::{Cluster, ClusterOptions};
 
+/// The built-in simulator with `episodes` per split and `max_actions` each.
+fn sim(episodes: usize, max_actions: u32) -> navi_sim::SimConfig {
+    navi_sim::SimConfig {
+        episodes_per_split: episodes,
+        max_actions,
+        ..navi_sim::SimConfig::default()
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_episodes_run_through_every_service() {
     let cluster = Cluster::start(ClusterOptions {
-        sim: navi_sim::SimConfig {
-            episodes_per_split: 2,
-            max_actions: 200,
-            ..navi_sim::SimConfig::default()
-        },
+        sim: sim(2, 200),
         ..Default::default()
     })
     .await
@@ -60,11 +65,7 @@ async fn with_refusals(prompt: &str) -> navi_eval::runner::EpisodeResult {
         ..Default::default()
     };
     let cluster = Cluster::start(ClusterOptions {
-        sim: navi_sim::SimConfig {
-            episodes_per_split: 1,
-            max_actions: 150,
-            ..navi_sim::SimConfig::default()
-        },
+        sim: sim(1, 150),
         emulator,
         ..Default::default()
     })
@@ -95,6 +96,11 @@ async fn a_refused_ranking_or_verification_is_a_fallback_not_the_end_of_the_epis
             "{prompt}: every refused answer is a recorded fallback: {:?}",
             r.outcome
         );
+        assert_eq!(
+            r.outcome.reply_failures.get("vlm_refused").copied(),
+            Some(r.outcome.fallbacks),
+            "{prompt}: each fallback is counted by its code"
+        );
         assert!(r.actions > 30, "{prompt}: the loop went on: {}", r.actions);
     }
 }
@@ -109,5 +115,111 @@ async fn a_refused_decomposition_is_asked_again_then_ends_the_episode_with_its_c
         "the outcome of an errored loop is not kept"
     );
     assert_eq!(r.failure, Some(navi_eval::stats::Failure::Error));
+    assert_eq!(
+        r.outcome.error_code.as_deref(),
+        Some("reasoning:vlm_refused"),
+        "the error's code travels with the result"
+    );
     assert!(!r.success);
+}
+
+/// `emulator+STYLE` backbones: the same emulator writing its answers in a reply
+/// style, registered beside `emulator`, so a sweep compares styles as backbones.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_styled_emulator_backbone_answers_in_its_style_and_its_repairs_are_counted() {
+    let unknown = Cluster::start(ClusterOptions {
+        backbones: vec!["emulator+nonsense".into()],
+        ..Default::default()
+    })
+    .await;
+    let err = unknown.err().map(|e| format!("{e:#}")).unwrap_or_default();
+    assert!(err.contains("unknown reply style"), "{err}");
+
+    let cluster = Cluster::start(ClusterOptions {
+        sim: sim(1, 120),
+        backbones: vec!["emulator+two_objects".into(), "navi-rules".into()],
+        ..Default::default()
+    })
+    .await
+    .expect("cluster");
+    let run = |backbone: &str| {
+        let cfg = navi_orchestrator::AgentConfig {
+            backbone: backbone.into(),
+            ..Default::default()
+        };
+        let cluster = &cluster;
+        async move {
+            navi_eval::runner::run_one(
+                cluster.env.clone(),
+                cluster.eval.clone(),
+                cluster.services.clone(),
+                "val_unseen",
+                "0",
+                &cfg,
+            )
+            .await
+        }
+    };
+    let styled = run("emulator+two_objects").await;
+    assert!(styled.error.is_none(), "{:?}", styled.error);
+    // Every answer split in two objects costs one repair round.
+    assert!(styled.outcome.vlm_calls >= 3, "{:?}", styled.outcome);
+    assert_eq!(
+        styled.outcome.extra_rounds, styled.outcome.vlm_calls,
+        "one repair per call: {:?}",
+        styled.outcome
+    );
+    assert!(styled.outcome.extra_input_tokens > 0);
+    assert!(styled.outcome.input_tokens > styled.outcome.extra_input_tokens);
+    let clean = run("emulator").await;
+    assert!(clean.error.is_none(), "{:?}", clean.error);
+    assert_eq!(clean.outcome.extra_rounds, 0, "{:?}", clean.outcome);
+}
+
+/// A place service that is not there when the episode starts (and calls that do not
+/// wait for it): the episode fails on a transient cause, and the runner resumes it
+/// once the service is up instead of recording an error.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_episode_whose_place_service_is_away_at_first_is_resumed_not_lost() {
+    let cluster = Cluster::start(ClusterOptions {
+        sim: sim(1, 120),
+        ..Default::default()
+    })
+    .await
+    .expect("cluster");
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port");
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let late = tokio::spawn(async move {
+        tokio::time::sleep(std::time::Duration::from_millis(800)).await;
+        let l = tokio::net::TcpListener::bind(addr).await.expect("rebind");
+        navi_place::run(navi_place::PlaceConfig::default(), l, async {
+            let _ = stopped.await;
+        })
+        .await
+    });
+    let mut services = cluster.services.clone();
+    services.place = navi_proto::v1::place_client::PlaceClient::new(
+        navi_service::runner::connect_lazy(&format!("http://{addr}")).expect("channel"),
+    );
+    services.policy.patience = std::time::Duration::ZERO;
+    let cfg = navi_orchestrator::AgentConfig {
+        backbone: "emulator".into(),
+        ..Default::default()
+    };
+    let r = navi_eval::runner::run_one(
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        services,
+        "val_unseen",
+        "0",
+        &cfg,
+    )
+    .await;
+    assert!(r.error.is_none(), "{:?}", r.error);
+    assert_eq!(r.attempts, 2, "the first try met no place service");
+    assert!(r.actions > 20, "the resumed episode ran: {}", r.actions);
+    let _ = stop.send(());
+    let _ = late.await;
 }

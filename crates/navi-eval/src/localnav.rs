@@ -51,6 +51,10 @@ pub struct EvalOptions {
     pub max_distance_m: f32,
     /// Segments in flight at once.
     pub concurrency: usize,
+    /// Worlds painted in flat colours (`World::plain_surfaces`).
+    pub plain_surfaces: bool,
+    /// Bodies stop at contact instead of sliding along obstacles.
+    pub stop_at_contact: bool,
 }
 
 impl Default for EvalOptions {
@@ -70,6 +74,8 @@ impl Default for EvalOptions {
             min_distance_m: 2.0,
             max_distance_m: 6.0,
             concurrency: 2,
+            plain_surfaces: false,
+            stop_at_contact: false,
         }
     }
 }
@@ -105,7 +111,7 @@ impl EvalOptions {
             forward_step_m: self.forward_step_m,
             turn_step_deg: self.turn_step_deg,
             actuation_noise: None,
-            sliding: true,
+            sliding: !self.stop_at_contact,
         }
     }
 
@@ -504,10 +510,18 @@ pub(crate) async fn run_segments(
         } else {
             WorldKind::Office
         };
+        let plain = opts.plain_surfaces;
         let world = Arc::new(
-            blocking(move || World::generate(&WorldConfig::new(wseed, kind)))
-                .await?
-                .map_err(world_error)?,
+            blocking(move || {
+                World::generate(&WorldConfig::new(wseed, kind)).map(|mut w| {
+                    if plain {
+                        w.plain_surfaces();
+                    }
+                    w
+                })
+            })
+            .await?
+            .map_err(world_error)?,
         );
         let first = wi * opts.segments_per_world;
         let last = (first + opts.segments_per_world).min(opts.segments);
@@ -661,18 +675,30 @@ pub fn report(records: &[SegmentRecord], opts: &EvalOptions, elapsed_s: f64) -> 
 pub async fn evaluate(opts: EvalOptions) -> Result<Value, LocalNavError> {
     opts.validate()?;
     let t0 = Instant::now();
-    let server = LocalServer::start(LocalNavConfig::default()).await?;
+    // The evaluated service is configured as the served one (`NAVI_LOCALNAV_*`, the
+    // tracker's knobs included), on a loopback port of its own.
+    let mut lc = LocalNavConfig::from_source(&navi_service::config::EnvSource::from_process()?)?;
+    lc.server = navi_service::config::ServerConfig::ephemeral();
+    let server = LocalServer::start(lc).await?;
     let records = run_segments(&server.client, &opts, false).await;
     server.shutdown().await?;
     let records = records?;
     Ok(report(&records, &opts, t0.elapsed().as_secs_f64()))
 }
 
-/// `navi eval localnav`: `n` segments from `seed` with the default options.
-pub async fn evaluate_segments(n: usize, seed: u64) -> Result<Value, LocalNavError> {
+/// `navi eval localnav`: `n` segments from `seed` with the default options, in
+/// worlds with plain surfaces and bodies that stop at contact where asked.
+pub async fn evaluate_segments(
+    n: usize,
+    seed: u64,
+    plain_surfaces: bool,
+    stop_at_contact: bool,
+) -> Result<Value, LocalNavError> {
     evaluate(EvalOptions {
         segments: n,
         seed,
+        plain_surfaces,
+        stop_at_contact,
         ..EvalOptions::default()
     })
     .await

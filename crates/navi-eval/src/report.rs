@@ -43,6 +43,58 @@ pub struct TableRow {
     /// count, without tokens).
     pub calls_recorded: bool,
     pub mean_wall_time_s: f64,
+    /// What the backbone's bad replies cost.
+    pub replies: ReplyCost,
+}
+
+/// What a backbone's bad replies cost over one group's episodes, from the loop's own
+/// account (`EpisodeOutcome`): rounds beyond the first (repairs, larger budgets) and
+/// their tokens, and the failures by code: `fallback CODE` where the loop fell back
+/// (verify as uncertain, ranking by floor, decomposing again), `error CODE` where an
+/// episode ended on it.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ReplyCost {
+    pub extra_rounds: u64,
+    /// Extra rounds per answered call.
+    pub repairs_per_call: f64,
+    pub extra_input_tokens: u64,
+    pub extra_output_tokens: u64,
+    pub failures: Vec<(String, u64)>,
+}
+
+fn reply_cost(rows: &[&ResultRow], vlm_calls: u64) -> ReplyCost {
+    let num =
+        |o: &serde_json::Value, k: &str| o.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let mut cost = ReplyCost::default();
+    let mut failures: std::collections::BTreeMap<String, u64> = Default::default();
+    for r in rows {
+        let o = &r.metrics.outcome;
+        cost.extra_rounds += num(o, "extra_rounds");
+        cost.extra_input_tokens += num(o, "extra_input_tokens");
+        cost.extra_output_tokens += num(o, "extra_output_tokens");
+        if let Some(m) = o
+            .get("reply_failures")
+            .and_then(serde_json::Value::as_object)
+        {
+            for (code, n) in m {
+                *failures.entry(format!("fallback {code}")).or_default() += n.as_u64().unwrap_or(0);
+            }
+        }
+        if r.metrics.error.is_some() {
+            let code = o
+                .get("error_code")
+                .and_then(serde_json::Value::as_str)
+                .unwrap_or("unknown");
+            *failures.entry(format!("error {code}")).or_default() += 1;
+        }
+    }
+    cost.repairs_per_call = if vlm_calls == 0 {
+        0.0
+    } else {
+        cost.extra_rounds as f64 / vlm_calls as f64
+    };
+    cost.failures = failures.into_iter().collect();
+    cost
 }
 
 /// Latency of one component: `source` is `vlm` (reasoning calls, by kind), `phase`
@@ -257,6 +309,10 @@ pub fn assemble(
             },
             calls_recorded: recorded,
             mean_wall_time_s: mean(all.iter().map(|r| r.metrics.wall_time_s)),
+            replies: reply_cost(
+                &all,
+                all.iter().map(|r| u64::from(r.metrics.vlm_calls)).sum(),
+            ),
         });
         // Reasoning calls by kind (models of one kind together).
         let mut kinds: Vec<&str> = Vec::new();

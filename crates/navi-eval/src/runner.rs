@@ -40,6 +40,9 @@ pub struct EpisodeResult {
     /// each cycle's action count and decisions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trace: Option<serde_json::Value>,
+    /// Tries this result took: more than 1 when a service outage interrupted the
+    /// episode and it was resumed from its committed cycles.
+    pub attempts: u32,
 }
 
 impl EpisodeResult {
@@ -79,6 +82,9 @@ impl EpisodeResult {
 pub struct Summary {
     pub episodes: usize,
     pub errors: usize,
+    /// Episodes a service outage interrupted that were resumed (whatever their end).
+    #[serde(default)]
+    pub retried: usize,
     pub sr: f64,
     pub osr: f64,
     pub ne: f64,
@@ -112,6 +118,7 @@ pub fn summarise(results: &[EpisodeResult]) -> Summary {
     Summary {
         episodes: n,
         errors: results.iter().filter(|r| r.error.is_some()).count(),
+        retried: results.iter().filter(|r| r.attempts > 1).count(),
         sr: wilson(successes, n).value,
         osr: wilson(oracle, n).value,
         ne: mean(&ne),
@@ -138,8 +145,34 @@ pub async fn run_one(
     cfg: &AgentConfig,
 ) -> EpisodeResult {
     let mut sink = navi_orchestrator::record::TraceSink::default();
-    let rec = run_one_recorded(env, eval, services, split, episode_id, cfg, &mut sink, &[]).await;
+    let mut attempt = 1;
+    let rec = loop {
+        let resume = sink.records.clone();
+        let rec = run_one_recorded(
+            env.clone(),
+            eval.clone(),
+            services.clone(),
+            split,
+            episode_id,
+            cfg,
+            &mut sink,
+            &resume,
+        )
+        .await;
+        if !rec.transient || attempt >= EPISODE_ATTEMPTS {
+            break rec;
+        }
+        tracing::warn!(
+            episode_id,
+            attempt,
+            error = rec.result.error.as_deref().unwrap_or(""),
+            "a service failed under the episode; resuming it"
+        );
+        tokio::time::sleep(RETRY_BACKOFF * attempt).await;
+        attempt += 1;
+    };
     let mut result = rec.result;
+    result.attempts = attempt;
     result.trace = Some(serde_json::json!({
         "sub_goals": sink.sub_goals,
         "cycles": sink.cycles,
@@ -148,6 +181,12 @@ pub async fn run_one(
     result
 }
 
+/// How often `run_one` tries an episode that a service outage interrupted (the
+/// calls themselves already waited out short restarts: `CallPolicy`).
+pub const EPISODE_ATTEMPTS: u32 = 3;
+/// Wait before the second try; the n-th waits n times as long.
+pub const RETRY_BACKOFF: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// A scored episode and what the evaluator saw of it. The trajectory is evaluator
 /// output for the store's evaluation-side table; nothing on the agent side reads it.
 #[derive(Debug, Clone)]
@@ -155,6 +194,9 @@ pub struct RecordedEpisode {
     pub result: EpisodeResult,
     /// `{"poses": [[x_m, y_m, z_m, yaw_deg], ...], "reference_path": [...]}`.
     pub trajectory: Option<serde_json::Value>,
+    /// The episode failed because a service was away or stopped answering
+    /// (`AgentError::is_transient`): trying it again, resumed, may succeed.
+    pub transient: bool,
 }
 
 /// Whether the loop resumes from committed cycles (`run_episode_with` replays their
@@ -201,6 +243,7 @@ pub async fn run_one_recorded(
         max_actions: 0,
         failure: None,
         trace: None,
+        attempts: 1,
     };
     let (mut body, session) = match EnvironmentBody::reset(env.clone(), split, episode_id).await {
         Ok(b) => {
@@ -208,21 +251,30 @@ pub async fn run_one_recorded(
             b
         }
         Err(e) => {
+            let e = navi_orchestrator::agent::AgentError::Body(e);
+            let transient = e.is_transient();
+            result.outcome.error_code = Some(e.code());
             result.error = Some(e.to_string());
             result.settle();
             navi_orchestrator::metrics::finished("error", started.elapsed().as_secs_f64());
             return RecordedEpisode {
                 result,
                 trajectory: None,
+                transient,
             };
         }
     };
+    let mut transient = false;
     // The runner's single call site of the loop.
     match navi_orchestrator::agent::run_episode_with(&mut body, &mut services, cfg, sink, resume)
         .await
     {
         Ok(o) => result.outcome = o,
-        Err(e) => result.error = Some(e.to_string()),
+        Err(e) => {
+            transient = e.is_transient();
+            result.outcome.error_code = Some(e.code());
+            result.error = Some(e.to_string());
+        }
     }
     score(&mut eval, &session, &mut result).await;
     result.settle();
@@ -254,7 +306,11 @@ pub async fn run_one_recorded(
         (None, false) => "failure",
     };
     navi_orchestrator::metrics::finished(outcome, result.wall_time_s);
-    RecordedEpisode { result, trajectory }
+    RecordedEpisode {
+        result,
+        trajectory,
+        transient,
+    }
 }
 
 /// Asks the Evaluator for the metrics of an open session.
@@ -338,6 +394,7 @@ mod tests {
             max_actions: 500,
             failure: None,
             trace: None,
+            attempts: 1,
         }
     }
 

@@ -439,6 +439,14 @@ impl Worker {
             &resume,
         )
         .await;
+        if run.transient && claim.lease.attempt < job.max_attempts {
+            // A service went away under the episode: the next claim resumes it from
+            // the cycles committed so far instead of recording a failure.
+            let error = run.result.error.clone().unwrap_or_default();
+            tracing::warn!(job_id = job.id, error = %error, "service outage; handing the job back");
+            self.store.release(&claim.lease, &error).await?;
+            return Ok(JobEnd::Released);
+        }
         let metrics = metrics_of(&run.result);
         Ok(
             match self

@@ -618,3 +618,43 @@ fn views_have_trackable_corners() {
     eprintln!("corners per 224x224 view (sorted): {counts:?}");
     assert!(counts[0] >= 100, "too few corners: {counts:?}");
 }
+
+/// Mean absolute difference between horizontally adjacent pixels: texture shows as
+/// fine detail, a flat surface has none.
+fn fine_detail(rgb: &[u8], width: usize) -> f64 {
+    let mut sum = 0u64;
+    let mut n = 0u64;
+    for row in rgb.chunks_exact(width * 3) {
+        for px in row.chunks_exact(3).collect::<Vec<_>>().windows(2) {
+            sum += px[0]
+                .iter()
+                .zip(px[1])
+                .map(|(a, b)| u64::from(a.abs_diff(*b)))
+                .sum::<u64>();
+            n += 1;
+        }
+    }
+    sum as f64 / n as f64
+}
+
+#[test]
+fn plain_surfaces_remove_the_texture_and_keep_the_geometry() {
+    let textured = world(42, WorldKind::Home);
+    let mut plain = world(42, WorldKind::Home);
+    plain.plain_surfaces();
+    let pose = Pose {
+        position: textured
+            .nav()
+            .sample_navigable(&mut ChaCha8Rng::seed_from_u64(3))
+            .unwrap(),
+        yaw_rad: 1.1,
+    };
+    let cfg = RenderConfig::default();
+    let width = cfg.width;
+    let mut r = Renderer::new(cfg).unwrap();
+    let a = r.render(&textured, &pose).clone();
+    let b = r.render(&plain, &pose).clone();
+    assert_eq!(a.labels, b.labels, "the same surfaces are seen");
+    let (da, db) = (fine_detail(&a.rgb, width), fine_detail(&b.rgb, width));
+    assert!(db < 0.5 * da, "texture detail {da:.2} -> {db:.2}");
+}

@@ -790,6 +790,17 @@ impl World {
     pub fn fixtures(&self) -> &[(usize, BoxPart, bool)] {
         &self.fixtures
     }
+    /// Paints every surface in its texture's mean colour: untextured walls, floors and
+    /// furniture, as in a plainer renderer than this one (the held-out world's plain
+    /// surfaces), where point tracking and feature matching find little to hold.
+    /// Geometry, labels and episodes are unchanged.
+    pub fn plain_surfaces(&mut self) {
+        for t in &mut self.textures {
+            let mean = t.mean;
+            t.texels.iter_mut().for_each(|x| *x = mean);
+        }
+    }
+
     pub(crate) fn textures(&self) -> &[Texture] {
         &self.textures
     }

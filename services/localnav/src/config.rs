@@ -104,6 +104,7 @@ impl LocalNavConfig {
                 max_features: s.bounded("TRACK_MAX_FEATURES", dt.max_features, 4, 500)?,
                 min_features: s.bounded("TRACK_MIN_FEATURES", dt.min_features, 3, 100)?,
                 fb_max_px: s.bounded("TRACK_FB_MAX_PX", dt.fb_max_px, 0.05, 20.0)?,
+                widen_on_plain: s.get("TRACK_WIDEN_ON_PLAIN", dt.widen_on_plain)?,
                 ..dt.clone()
             },
         };

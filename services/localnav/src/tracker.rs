@@ -84,6 +84,11 @@ pub struct TrackerConfig {
     /// goodFeaturesToTrack quality level and minimum distance.
     pub quality_level: f64,
     pub min_distance_px: f64,
+    /// Where the window around the point gives too few features (plain surfaces),
+    /// seed from a window up to [`MAX_WINDOW_GROWTH`] times as large, at the start
+    /// and while tracking. Off: the start widens once and tracking reseeds at
+    /// `window_half_px` (the tracker before 2026-12-22).
+    pub widen_on_plain: bool,
 }
 
 impl Default for TrackerConfig {
@@ -108,6 +113,7 @@ impl Default for TrackerConfig {
             blur_sigma_px: 1.0,
             quality_level: 0.01,
             min_distance_px: 3.0,
+            widen_on_plain: true,
         }
     }
 }
@@ -342,7 +348,15 @@ pub struct PointTracker {
     feats: Vec<Point2f>,
     /// point - feature, per feature.
     offsets: Vec<Point2f>,
+    /// Half size of the window the cluster is seeded from: `window_half_px`, or a
+    /// multiple of it (up to [`MAX_WINDOW_GROWTH`]) where the surfaces around the
+    /// point are too plain to give enough features nearer.
+    half: i32,
 }
+
+/// How far the seeding window may grow around a point on plain surfaces, in
+/// multiples of `window_half_px`.
+pub const MAX_WINDOW_GROWTH: i32 = 3;
 
 fn median(v: &mut [f32]) -> f32 {
     if v.is_empty() {
@@ -415,6 +429,7 @@ impl PointTracker {
     ) -> Result<(PointTracker, TrackUpdate), LocalNavError> {
         let (width, height) = (gray.cols(), gray.rows());
         let gray = smooth(gray, cfg.blur_sigma_px)?;
+        let cfg_half = cfg.window_half_px;
         let mut t = PointTracker {
             cfg,
             width,
@@ -423,12 +438,25 @@ impl PointTracker {
             point: Point2f::new(point[0], point[1]),
             feats: Vec::new(),
             offsets: Vec::new(),
+            half: cfg_half,
         };
-        // Widen the window once if the first one is too bare.
-        for grow in [1, 2] {
-            t.reseed(t.cfg.window_half_px * grow)?;
-            if t.feats.len() >= t.cfg.min_features {
-                break;
+        if t.cfg.widen_on_plain {
+            // Widen the window while it is too bare (plain surfaces).
+            for grow in 1..=MAX_WINDOW_GROWTH {
+                t.half = cfg_half * grow;
+                t.reseed(t.half)?;
+                if t.feats.len() >= t.thin() {
+                    break;
+                }
+            }
+        } else {
+            // Before 2026-12-22: the start's window widened once, tracking reseeded
+            // at the configured size.
+            for grow in [1, 2] {
+                t.reseed(cfg_half * grow)?;
+                if t.feats.len() >= t.cfg.min_features {
+                    break;
+                }
             }
         }
         let n = t.feats.len();
@@ -459,6 +487,12 @@ impl PointTracker {
 
     pub fn features(&self) -> usize {
         self.feats.len()
+    }
+
+    /// Fewer features than this after seeding: the surfaces around the point are
+    /// plain, and the window grows.
+    fn thin(&self) -> usize {
+        (self.cfg.reseed_below / 2).max(self.cfg.min_features)
     }
 
     fn fullness(&self, n: usize) -> f32 {
@@ -927,7 +961,7 @@ impl PointTracker {
         self.point = estimate;
         // Keep the agreeing features, re-anchored on the estimate; drop those that
         // drifted far from the point.
-        let far = 2.5 * cfg.window_half_px as f32;
+        let far = 2.5 * self.half as f32;
         self.feats.clear();
         self.offsets.clear();
         for q in fit.inliers {
@@ -939,10 +973,19 @@ impl PointTracker {
         }
         self.prev = gray;
         if estimate.y > self.height as f32 - 2.5 * cfg.window_half_px as f32 {
-            self.reseed_above(cfg.window_half_px)?;
+            self.reseed_above(self.half)?;
         }
         if self.feats.len() < cfg.reseed_below {
-            self.reseed(cfg.window_half_px)?;
+            self.reseed(self.half)?;
+            // Still thin: the surfaces here are plain; seed from farther for the rest
+            // of the track.
+            if cfg.widen_on_plain
+                && self.feats.len() < self.thin()
+                && self.half < cfg.window_half_px * MAX_WINDOW_GROWTH
+            {
+                self.half += cfg.window_half_px;
+                self.reseed(self.half)?;
+            }
         }
         Ok(TrackUpdate {
             point: [estimate.x, estimate.y],

@@ -31,6 +31,7 @@ fn idle_services() -> navi_orchestrator::Services {
         localnav: v1::local_nav_client::LocalNavClient::new(ch.clone()),
         place: v1::place_client::PlaceClient::new(ch),
         perception: None,
+        policy: Default::default(),
     }
 }
 

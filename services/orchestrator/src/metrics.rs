@@ -16,6 +16,11 @@ pub struct OutcomeLabel {
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct RpcLabel {
+    pub rpc: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct StateLabel {
     pub state: &'static str,
 }
@@ -25,6 +30,7 @@ pub struct OrchestratorMetrics {
     pub finished: Family<OutcomeLabel, Counter>,
     pub episode_seconds: Family<OutcomeLabel, Histogram, fn() -> Histogram>,
     pub jobs: Family<StateLabel, Gauge>,
+    pub retries: Family<RpcLabel, Counter>,
 }
 
 pub fn metrics() -> &'static OrchestratorMetrics {
@@ -35,6 +41,7 @@ pub fn metrics() -> &'static OrchestratorMetrics {
             finished: Family::default(),
             episode_seconds: latency_family(),
             jobs: Family::default(),
+            retries: Family::default(),
         };
         register(
             "navi_episodes_running",
@@ -55,6 +62,11 @@ pub fn metrics() -> &'static OrchestratorMetrics {
             "navi_sweep_jobs",
             "jobs of the sweep this worker serves, by state (queued, running, done, failed)",
             m.jobs.clone(),
+        );
+        register(
+            "navi_agent_call_retries",
+            "calls of the loop tried again because the service was unavailable, by rpc",
+            m.retries.clone(),
         );
         m
     })
@@ -81,6 +93,11 @@ pub fn finished(outcome: &'static str, seconds: f64) {
     let l = OutcomeLabel { outcome };
     m.finished.get_or_create(&l).inc();
     m.episode_seconds.get_or_create(&l).observe(seconds);
+}
+
+/// A call of the loop tried again (`agent::ports::CallPolicy`).
+pub fn call_retried(rpc: &'static str) {
+    metrics().retries.get_or_create(&RpcLabel { rpc }).inc();
 }
 
 pub fn jobs(p: &navi_store::Progress) {

@@ -128,12 +128,16 @@ pub struct TraceSink {
     pub cycles: Vec<serde_json::Value>,
     /// The decomposition, "completion: text" per sub-goal.
     pub sub_goals: Vec<String>,
+    /// The committed records themselves, from which an episode that a service outage
+    /// interrupted is resumed.
+    pub records: Vec<CycleRecord>,
 }
 
 #[tonic::async_trait]
 impl CycleSink for TraceSink {
     async fn commit(&mut self, record: &CycleRecord) -> Result<(), String> {
         // Bounded by the loop's cycle limit.
+        self.records.push(record.clone());
         self.cycles.push(serde_json::json!({
             "cycle": record.cycle,
             "sub_goal": record.sub_goal_index,
@@ -152,8 +156,10 @@ impl CycleSink for TraceSink {
         record: &CycleRecord,
         extras: &CycleExtras,
     ) -> Result<(), String> {
-        for g in &extras.sub_goals {
-            self.sub_goals.push(format!("{}: {}", g.completion, g.text));
+        if self.sub_goals.is_empty() {
+            for g in &extras.sub_goals {
+                self.sub_goals.push(format!("{}: {}", g.completion, g.text));
+            }
         }
         self.commit(record).await
     }

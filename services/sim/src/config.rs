@@ -43,6 +43,9 @@ pub struct SimConfig {
     pub sensor_noise_std: f32,
     /// Slide along obstacles (Habitat's default) or stop at contact (a robot).
     pub sliding: bool,
+    /// Every surface in one flat colour (`World::plain_surfaces`): an evaluation of
+    /// the agent on untextured worlds.
+    pub plain_surfaces: bool,
     /// Gaussian actuation noise: std of the forward distance (m) and of the heading
     /// error per action (degrees); 0 and 0 is none.
     pub actuation_forward_std_m: f32,
@@ -71,6 +74,7 @@ impl Default for SimConfig {
             hfov_deg: 90.0,
             sensor_noise_std: 0.0,
             sliding: true,
+            plain_surfaces: false,
             actuation_forward_std_m: 0.0,
             actuation_turn_std_deg: 0.0,
             success_radius_m: 3.0,
@@ -131,6 +135,7 @@ impl SimConfig {
             hfov_deg: s.bounded("HFOV_DEG", d.hfov_deg, 10.0, 170.0)?,
             sensor_noise_std: s.bounded("SENSOR_NOISE_STD", d.sensor_noise_std, 0.0, 64.0)?,
             sliding: s.get("SLIDING", d.sliding)?,
+            plain_surfaces: s.get("PLAIN_SURFACES", d.plain_surfaces)?,
             actuation_forward_std_m: s.bounded(
                 "ACTUATION_FORWARD_STD_M",
                 d.actuation_forward_std_m,

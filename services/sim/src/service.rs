@@ -159,8 +159,16 @@ impl SimService {
             return Ok(w);
         }
         let id = scene_id.to_string();
-        let world = tokio::task::spawn_blocking(move || benchmark::build_world(&id))
-            .await
+        let plain = self.cfg.plain_surfaces;
+        let world = tokio::task::spawn_blocking(move || {
+            benchmark::build_world(&id).map(|mut w| {
+                if plain {
+                    w.plain_surfaces();
+                }
+                w
+            })
+        })
+        .await
             .map_err(internal)?
             .map_err(|e| match e {
                 benchmark::BenchmarkError::ForeignScene(_) => status(

@@ -45,6 +45,7 @@ fn idle_services() -> navi_orchestrator::Services {
         localnav: navi_proto::v1::local_nav_client::LocalNavClient::new(ch.clone()),
         place: navi_proto::v1::place_client::PlaceClient::new(ch),
         perception: None,
+        policy: Default::default(),
     }
 }
 
@@ -64,6 +65,7 @@ pub async fn start_cluster() -> Cluster {
         vlm_concurrency: 8,
         emulator_evidence: true,
         oracle_perception: false,
+        backbones: Vec::new(),
     })
     .await
     .expect("cluster")

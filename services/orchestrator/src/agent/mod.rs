@@ -14,7 +14,10 @@ mod verify;
 mod tests;
 
 pub use backtrack::{OutAndBack, out_and_back};
-pub use ports::{LocalNavPort, PerceptionPort, PlacePort, Ports, ReasoningPort, SegmentStream};
+pub use ports::{
+    CallPolicy, Grpc, LocalNavPort, PerceptionPort, PlacePort, Ports, ReasoningPort, SegmentStream,
+    is_transient,
+};
 
 use crate::body::{Body, BodyError};
 use crate::record::{CycleRecord, CycleSink, NoSink, SubGoalRecord};
@@ -42,6 +45,39 @@ pub enum AgentError {
     Protocol(String),
 }
 
+impl AgentError {
+    /// Whether the episode failed because a service was away or stopped answering,
+    /// not because of anything in the episode: trying it again, resumed from its
+    /// committed cycles, may succeed. A restarted environment no longer knows the
+    /// session (NOT_FOUND), which a new reset cures.
+    pub fn is_transient(&self) -> bool {
+        let lost = |s: &tonic::Status| is_transient(s) || s.code() == tonic::Code::DeadlineExceeded;
+        match self {
+            AgentError::Rpc { status, .. } => lost(status),
+            AgentError::Body(BodyError::Rpc(status)) => {
+                lost(status) || status.code() == tonic::Code::NotFound
+            }
+            AgentError::Body(BodyError::Reply(_)) | AgentError::Protocol(_) => false,
+        }
+    }
+}
+
+impl AgentError {
+    /// A short stable code for reports: `SERVICE:CODE`, where CODE is the service's
+    /// `ErrorDetail` code or the gRPC code (`reasoning:vlm_refused`,
+    /// `localnav:deadline_exceeded`), `environment:...` for the body, `protocol`.
+    pub fn code(&self) -> String {
+        match self {
+            AgentError::Rpc { service, status } => format!("{service}:{}", status_code(status)),
+            AgentError::Body(BodyError::Rpc(status)) => {
+                format!("environment:{}", status_code(status))
+            }
+            AgentError::Body(BodyError::Reply(_)) => "environment:bad_reply".into(),
+            AgentError::Protocol(_) => "protocol".into(),
+        }
+    }
+}
+
 fn rpc(service: &'static str) -> impl Fn(tonic::Status) -> AgentError {
     move |status| AgentError::Rpc { service, status }
 }
@@ -55,19 +91,31 @@ pub struct Services {
     /// Floor grounding of the chosen view (FloorMask). Without it the target point
     /// is straight ahead at `target_row_fraction`.
     pub perception: Option<PerceptionClient<Channel>>,
+    /// Deadlines and retries of every call the loop makes.
+    pub policy: CallPolicy,
 }
 
 impl Services {
-    /// The clients as the loop's ports.
+    /// The clients as the loop's ports, each call under `policy`.
     pub fn ports(&mut self) -> Ports<'_> {
+        let policy = self.policy;
         Ports {
-            reasoning: &mut self.reasoning,
-            localnav: &mut self.localnav,
-            place: &mut self.place,
+            reasoning: Box::new(Grpc {
+                client: &mut self.reasoning,
+                policy,
+            }),
+            localnav: Box::new(Grpc {
+                client: &mut self.localnav,
+                policy,
+            }),
+            place: Box::new(Grpc {
+                client: &mut self.place,
+                policy,
+            }),
             perception: self
                 .perception
                 .as_mut()
-                .map(|p| p as &mut dyn PerceptionPort),
+                .map(|p| Box::new(Grpc { client: p, policy }) as Box<dyn PerceptionPort + '_>),
         }
     }
 }
@@ -174,6 +222,25 @@ pub struct EpisodeOutcome {
     /// Non-terminal sub-goals advanced past after their cycle budget ran out.
     #[serde(default)]
     pub given_up: u32,
+    /// Tokens of the calls that answered, repair and larger-budget rounds included.
+    #[serde(default)]
+    pub input_tokens: u64,
+    #[serde(default)]
+    pub output_tokens: u64,
+    /// Rounds beyond the first that bad replies cost (repairs, larger budgets), and
+    /// their tokens (part of the totals above).
+    #[serde(default)]
+    pub extra_rounds: u32,
+    #[serde(default)]
+    pub extra_input_tokens: u64,
+    #[serde(default)]
+    pub extra_output_tokens: u64,
+    /// The fallbacks by the backbone's failure code (`vlm_refused`, ...).
+    #[serde(default)]
+    pub reply_failures: std::collections::BTreeMap<String, u32>,
+    /// Why the episode ended in an error ([`AgentError::code`]); set by the runner.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_code: Option<String>,
 }
 
 impl EpisodeOutcome {
@@ -182,8 +249,38 @@ impl EpisodeOutcome {
             self.vlm_calls += 1;
             self.vlm_cache_hits += u32::from(c.cache_hit);
             self.cost_usd += c.cost_usd;
+            self.input_tokens += u64::from(c.input_tokens);
+            self.output_tokens += u64::from(c.output_tokens);
+            self.extra_rounds += c.extra_rounds;
+            self.extra_input_tokens += u64::from(c.extra_input_tokens);
+            self.extra_output_tokens += u64::from(c.extra_output_tokens);
         }
     }
+
+    /// A bad backbone answer the loop fell back from, counted by its code.
+    fn fell_back(&mut self, status: &tonic::Status) {
+        self.fallbacks += 1;
+        *self.reply_failures.entry(status_code(status)).or_default() += 1;
+    }
+}
+
+/// A status's stable code: the service's `ErrorDetail` code where it sent one, else
+/// the gRPC code in snake case.
+fn status_code(status: &tonic::Status) -> String {
+    navi_service::error::detail_of(status)
+        .map(|d| d.code)
+        .unwrap_or_else(|| snake(&format!("{:?}", status.code())))
+}
+
+fn snake(camel: &str) -> String {
+    let mut out = String::new();
+    for (i, ch) in camel.chars().enumerate() {
+        if ch.is_ascii_uppercase() && i > 0 {
+            out.push('_');
+        }
+        out.push(ch.to_ascii_lowercase());
+    }
+    out
 }
 
 /// Runs the loop until the terminal sub-goal commits (STOP) or the body's action
@@ -363,7 +460,7 @@ impl<'a, 'p> Episode<'a, 'p> {
         };
         let dec = match self.ports.reasoning.decompose(request.clone()).await {
             Err(status) if verify::is_bad_answer(&status) => {
-                self.out.fallbacks += 1;
+                self.out.fell_back(&status);
                 self.mem
                     .log
                     .decide("fallback", "decompose again", status.message().to_string());

@@ -109,7 +109,7 @@ impl Episode<'_, '_> {
                 Ok(r.ranked)
             }
             Err(status) if verify::is_bad_answer(&status) => {
-                self.out.fallbacks += 1;
+                self.out.fell_back(&status);
                 self.mem.log.decide(
                     "fallback",
                     "rank by floor",

@@ -257,9 +257,9 @@ async fn run(
 ) -> (Result<EpisodeOutcome, AgentError>, u32) {
     let (mut reasoning, mut walk, mut places) = (Reasoning::default(), Walk, Places);
     let ports = Ports {
-        reasoning: &mut reasoning,
-        localnav: &mut walk,
-        place: &mut places,
+        reasoning: Box::new(&mut reasoning),
+        localnav: Box::new(&mut walk),
+        place: Box::new(&mut places),
         perception: None,
     };
     let out = run_episode_on(body, ports, &AgentConfig::default(), sink, resume).await;

@@ -129,7 +129,7 @@ impl Episode<'_, '_> {
                 (v, r.rationale)
             }
             Err(status) if is_bad_answer(&status) => {
-                self.out.fallbacks += 1;
+                self.out.fell_back(&status);
                 let why = format!("verify failed ({}): uncertain", status.message());
                 self.mem
                     .log
