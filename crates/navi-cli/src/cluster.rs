@@ -279,7 +279,12 @@ impl Cluster {
 
         let (l, a) = listener().await?;
         addrs.push(("localnav", a));
-        let mut lcfg = navi_localnav::LocalNavConfig::default();
+        // Local navigation takes its NAVI_LOCALNAV_* knobs (the tracker's, say) as the
+        // served binary does, on its own loopback port.
+        let mut lcfg = navi_localnav::LocalNavConfig::from_source(
+            &navi_service::config::EnvSource::from_process()?,
+        )?;
+        lcfg.server = navi_service::config::ServerConfig::ephemeral();
         lcfg.server.max_message_bytes = MAX_MSG;
         spawn!("localnav", |stop| navi_localnav::run(lcfg, l, stop));
 

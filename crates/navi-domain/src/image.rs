@@ -49,6 +49,15 @@ pub enum ImageError {
         expected: usize,
         actual: usize,
     },
+    #[error("image header: {0}")]
+    Header(#[from] crate::image_header::HeaderError),
+    #[error("image declared {declared_w}x{declared_h} but its header says {actual_w}x{actual_h}")]
+    DimensionMismatch {
+        declared_w: u32,
+        declared_h: u32,
+        actual_w: u32,
+        actual_h: u32,
+    },
 }
 
 /// An image as it travels: encoded bytes with its declared size.
@@ -63,6 +72,26 @@ pub struct EncodedImage {
 impl EncodedImage {
     /// Checks the declared size and payload against `limits`. Decoding (and the check
     /// that the decoded size matches) is the job of the vision crate.
+    /// For an encoded image, that its header is well formed, of the declared
+    /// encoding and of the declared size (`image_header::probe`, pure Rust, no
+    /// decoding): what a service that never decodes (reasoning) checks before
+    /// passing an image on. Raw images have no header.
+    pub fn check_header(&self) -> Result<(), ImageError> {
+        if self.encoding == ImageEncoding::RawRgb8 {
+            return Ok(());
+        }
+        let (w, h) = crate::image_header::probe(self.encoding, &self.data)?;
+        if (w, h) != (self.width, self.height) {
+            return Err(ImageError::DimensionMismatch {
+                declared_w: self.width,
+                declared_h: self.height,
+                actual_w: w,
+                actual_h: h,
+            });
+        }
+        Ok(())
+    }
+
     pub fn validate(&self, limits: &ImageLimits) -> Result<(), ImageError> {
         if self.width == 0 || self.height == 0 {
             return Err(ImageError::Empty);

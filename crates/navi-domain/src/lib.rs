@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 mod image;
+pub mod image_header;
 mod memory;
 mod reasoning;
 

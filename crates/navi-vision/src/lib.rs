@@ -8,7 +8,9 @@
 //! (`spawn_blocking` or a bounded worker pool), never on the async runtime.
 
 pub mod grounding_dino;
-pub mod header;
+/// The header probe lives in navi-domain (pure Rust), so services without OpenCV can
+/// check images too.
+pub use navi_domain::image_header as header;
 pub mod image;
 pub mod onnx;
 pub mod sam;

@@ -64,8 +64,11 @@ fn sub_goal(g: Option<v1::SubGoal>) -> Result<SubGoal, ReasoningError> {
 
 fn checked_views(views: &[View], limits: &ImageLimits, field: &str) -> Result<(), ReasoningError> {
     for (i, v) in views.iter().enumerate() {
+        // Reasoning never decodes, but the backbone (or perception behind navi-rules)
+        // would: a view whose header is broken or lies about its size stops here.
         v.image
             .validate(limits)
+            .and_then(|()| v.image.check_header())
             .map_err(|e| ReasoningError::invalid(format!("{field}[{i}].image"), e.to_string()))?;
     }
     Ok(())

@@ -538,3 +538,41 @@ async fn the_emulator_rate_limit_answers_429() {
     );
     assert_eq!(emu.state.stats().faults.get("ratelimited"), Some(&2));
 }
+
+/// Images the backbone would have to decode are checked at the edge, from their
+/// header: bytes that are no image, or a header that lies about the size, are the
+/// caller's INVALID_ARGUMENT, and the backbone is never asked (issue 18, defect 9).
+#[tokio::test]
+async fn an_undecodable_view_is_refused_before_the_backbone_sees_it() {
+    let emu = spawn_emulator(fast_emulator(vec![])).await;
+    let mut svc = spawn_reasoning(config(vec![emu_backbone("emu", &emu.base_url)], None, "")).await;
+    let mut bad = scan(10);
+    bad.views[3].image = Some(v1::Image {
+        encoding: v1::ImageEncoding::Jpeg as i32,
+        width: 224,
+        height: 224,
+        data: vec![0x5a; 4096],
+    });
+    let err = svc
+        .client
+        .rank_views(v1::RankViewsRequest {
+            backbone: "emu".into(),
+            sub_goal: Some(left_goal()),
+            scan: Some(bad),
+            memory_summary: "start".into(),
+            excluded_views: vec![],
+        })
+        .await
+        .expect_err("not a JPEG");
+    assert_eq!(err.code(), tonic::Code::InvalidArgument, "{err}");
+    assert!(
+        err.message().contains("views[3].image"),
+        "{}",
+        err.message()
+    );
+    assert_eq!(
+        emu.state.stats().chat_completions,
+        0,
+        "the backbone was not asked"
+    );
+}

@@ -8,7 +8,7 @@
 //! encoding, and refuses a truncated stream, all without allocating. It must never
 //! call a decoder.
 
-use navi_domain::ImageEncoding;
+use crate::ImageEncoding;
 
 const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
 /// The whole `IEND` chunk: zero length, type, CRC.
@@ -177,6 +177,42 @@ mod tests {
         v.extend_from_slice(&[3, 1, 0x22, 0, 2, 0x11, 1, 3, 0x11, 1]);
         v.extend_from_slice(&JPEG_EOI);
         v
+    }
+
+    #[test]
+    fn an_encoded_image_is_checked_against_its_header() {
+        use crate::{EncodedImage, ImageError};
+        let img = |encoding, width, height, data: Vec<u8>| EncodedImage {
+            encoding,
+            width,
+            height,
+            data,
+        };
+        assert_eq!(
+            img(ImageEncoding::Png, 224, 224, png_header(224, 224)).check_header(),
+            Ok(())
+        );
+        // A bomb: small declared, huge in the header.
+        assert!(matches!(
+            img(ImageEncoding::Jpeg, 224, 224, jpeg_header(20000, 20000)).check_header(),
+            Err(ImageError::DimensionMismatch {
+                actual_w: 20000,
+                ..
+            })
+        ));
+        // Bytes that are no image at all, and a PNG labelled JPEG.
+        assert!(matches!(
+            img(ImageEncoding::Jpeg, 4, 4, vec![7; 64]).check_header(),
+            Err(ImageError::Header(_))
+        ));
+        assert!(matches!(
+            img(ImageEncoding::Jpeg, 224, 224, png_header(224, 224)).check_header(),
+            Err(ImageError::Header(HeaderError::WrongEncoding { .. }))
+        ));
+        assert_eq!(
+            img(ImageEncoding::RawRgb8, 1, 1, vec![0; 3]).check_header(),
+            Ok(())
+        );
     }
 
     #[test]
