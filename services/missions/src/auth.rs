@@ -302,9 +302,9 @@ pub async fn create_key(
             "a key needs at least one scope".into(),
         ));
     }
-    if label.len() > 256 {
+    if label.chars().count() > 256 {
         return Err(MissionsError::Invalid(
-            "label must be at most 256 bytes".into(),
+            "label must be at most 256 characters".into(),
         ));
     }
     let (id, key) = new_key();

@@ -136,7 +136,7 @@ fn schemas() -> Value {
         "CreateKey": {
             "type": "object", "additionalProperties": false, "required": ["scopes"],
             "properties": {
-                "scopes": {"type": "array", "items": {"type": "string",
+                "scopes": {"type": "array", "minItems": 1, "items": {"type": "string",
                     "enum": crate::auth::scope::ALL}},
                 "label": {"type": "string", "maxLength": 256}
             }
@@ -183,7 +183,7 @@ pub fn document() -> Value {
         if r.operation_id == "submitMission" {
             params.push(
                 json!({"name": "Idempotency-Key", "in": "header", "required": false,
-                               "schema": {"type": "string", "maxLength": 256}}),
+                               "schema": {"type": "string", "minLength": 1, "maxLength": 256}}),
             );
         }
         if r.operation_id == "missionEvents" {
@@ -247,6 +247,12 @@ pub fn document() -> Value {
                 "429".into(),
                 problem_response("rate limit of the key exceeded"),
             );
+            if r.operation_id == "registerRobot" {
+                responses.insert(
+                    "409".into(),
+                    problem_response("a robot of that name is already registered in the tenant"),
+                );
+            }
             if r.operation_id == "pauseMission" || r.operation_id == "resumeMission" {
                 responses.insert(
                     "409".into(),

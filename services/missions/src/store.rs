@@ -9,9 +9,9 @@ use uuid::Uuid;
 
 /// Bounds on what one request may store or ask for.
 pub mod limits {
-    pub const INSTRUCTION_BYTES: usize = 4096;
-    pub const NAME_BYTES: usize = 128;
-    pub const IDEMPOTENCY_KEY_BYTES: usize = 256;
+    pub const INSTRUCTION_CHARS: usize = 4096;
+    pub const NAME_CHARS: usize = 128;
+    pub const IDEMPOTENCY_KEY_CHARS: usize = 256;
     pub const PAGE_SIZE_MAX: u32 = 100;
     pub const PAGE_SIZE_DEFAULT: u32 = 20;
     pub const EVENTS_PER_READ: i64 = 500;
@@ -66,6 +66,22 @@ impl MissionState {
     }
 }
 
+/// A JSON Schema `integer`: a number with no fraction, `1.0` included (the
+/// document says integer, and JSON Schema counts `1.0` as one).
+fn integral<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    use serde::de::Error;
+    let n = serde_json::Number::deserialize(d)?;
+    if let Some(u) = n.as_u64() {
+        return u32::try_from(u).map_err(|_| D::Error::custom(format!("{n} is out of range")));
+    }
+    match n.as_f64() {
+        Some(f) if f.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&f) => Ok(f as u32),
+        _ => Err(D::Error::custom(format!(
+            "{n} is not a non-negative integer"
+        ))),
+    }
+}
+
 /// What an operator may set per mission.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
@@ -73,12 +89,16 @@ pub struct MissionParameters {
     /// Reasoning backbone (`navi-rules`, `emulator`, or a configured VLM).
     pub backbone: String,
     /// Action budget of the mission (turns of the scans count).
+    #[serde(deserialize_with = "integral")]
     pub max_actions: u32,
     /// Exploration budget in outward hops per sub-goal.
+    #[serde(deserialize_with = "integral")]
     pub hops: u32,
     /// Upper bound on select-move-verify cycles.
+    #[serde(deserialize_with = "integral")]
     pub max_cycles: u32,
     /// Steps one motion segment may take.
+    #[serde(deserialize_with = "integral")]
     pub segment_max_steps: u32,
 }
 
@@ -110,8 +130,8 @@ impl MissionParameters {
         if self.segment_max_steps == 0 || self.segment_max_steps > 500 {
             return bad("parameters.segment_max_steps must be within 1..=500");
         }
-        if self.backbone.is_empty() || self.backbone.len() > 64 {
-            return bad("parameters.backbone must be 1..=64 bytes");
+        if self.backbone.is_empty() || self.backbone.chars().count() > 64 {
+            return bad("parameters.backbone must be 1..=64 characters");
         }
         Ok(())
     }
@@ -245,9 +265,9 @@ impl MissionStore {
     }
 
     pub async fn create_tenant(&self, name: &str) -> Result<Uuid, MissionsError> {
-        if name.is_empty() || name.len() > limits::NAME_BYTES {
+        if name.is_empty() || name.chars().count() > limits::NAME_CHARS {
             return Err(MissionsError::Invalid(
-                "tenant name must be 1..=128 bytes".into(),
+                "tenant name must be 1..=128 characters".into(),
             ));
         }
         let id = Uuid::new_v4();
@@ -331,9 +351,9 @@ impl MissionStore {
         name: &str,
         credential_hash: &str,
     ) -> Result<Uuid, MissionsError> {
-        if name.trim().is_empty() || name.len() > limits::NAME_BYTES {
+        if name.trim().is_empty() || name.chars().count() > limits::NAME_CHARS {
             return Err(MissionsError::Invalid(
-                "name: a robot name must be 1..=128 bytes and not blank".into(),
+                "name: a robot name must be 1..=128 characters and not blank".into(),
             ));
         }
         let id = Uuid::new_v4();
@@ -416,16 +436,17 @@ impl MissionStore {
         parameters: &MissionParameters,
         idempotency_key: Option<&str>,
     ) -> Result<Submitted, MissionsError> {
-        if instruction.trim().is_empty() || instruction.len() > limits::INSTRUCTION_BYTES {
+        if instruction.trim().is_empty() || instruction.chars().count() > limits::INSTRUCTION_CHARS
+        {
             return Err(MissionsError::Invalid(
-                "instruction must be 1..=4096 bytes".into(),
+                "instruction must be 1..=4096 characters".into(),
             ));
         }
         if let Some(k) = idempotency_key
-            && (k.is_empty() || k.len() > limits::IDEMPOTENCY_KEY_BYTES)
+            && (k.is_empty() || k.chars().count() > limits::IDEMPOTENCY_KEY_CHARS)
         {
             return Err(MissionsError::Invalid(
-                "Idempotency-Key must be 1..=256 bytes".into(),
+                "Idempotency-Key must be 1..=256 characters".into(),
             ));
         }
         parameters.validate()?;

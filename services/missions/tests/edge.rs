@@ -313,3 +313,62 @@ async fn the_bearer_scheme_is_case_insensitive() {
     }
     e.finish().await;
 }
+
+/// Defect 11: the server agrees with its OpenAPI document. Lengths are characters
+/// (JSON Schema's `maxLength`), not bytes; `hops: 1.0` is a JSON Schema integer; a
+/// duplicate robot name is a documented 409; empty scopes and an empty
+/// Idempotency-Key are refused by the document as by the server.
+#[tokio::test]
+async fn the_server_and_its_openapi_document_agree() {
+    let e = edge().await;
+    // 128 two-byte characters: 256 bytes, within maxLength 128.
+    let long = "é".repeat(128);
+    let (s, v) = e
+        .post("/v1/robots", &e.key, serde_json::json!({ "name": long }))
+        .await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let (s, v) = e
+        .post(
+            "/v1/robots",
+            &e.key,
+            serde_json::json!({ "name": "é".repeat(129) }),
+        )
+        .await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+    let (s, v) = e
+        .post("/v1/robots", &e.key, serde_json::json!({ "name": long }))
+        .await;
+    assert_eq!(s, StatusCode::CONFLICT, "{v}");
+    let (s, v) = e
+        .post(
+            "/v1/missions",
+            &e.key,
+            serde_json::json!({ "robot": long, "instruction": "go", "parameters": { "hops": 1.0 } }),
+        )
+        .await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let (s, v) = e
+        .post(
+            "/v1/missions",
+            &e.key,
+            serde_json::json!({ "robot": long, "instruction": "go", "parameters": { "hops": 1.5 } }),
+        )
+        .await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+
+    let doc = navi_missions::openapi::document();
+    let register = &doc["paths"]["/v1/robots"]["post"]["responses"];
+    assert!(register.get("409").is_some(), "{register}");
+    assert_eq!(
+        doc["components"]["schemas"]["CreateKey"]["properties"]["scopes"]["minItems"],
+        1
+    );
+    let params = doc["paths"]["/v1/missions"]["post"]["parameters"]
+        .as_array()
+        .expect("parameters");
+    let idem = params
+        .iter()
+        .find(|p| p["name"] == "Idempotency-Key")
+        .expect("Idempotency-Key");
+    assert_eq!(idem["schema"]["minLength"], 1);
+}
