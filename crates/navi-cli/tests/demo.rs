@@ -3,6 +3,27 @@
 
 use navi_cli::cluster::{Cluster, ClusterOptions};
 
+/// Episode 0 of val_unseen on `backbone`, through `services`.
+async fn episode_zero(
+    cluster: &Cluster,
+    services: navi_orchestrator::Services,
+    backbone: &str,
+) -> navi_eval::runner::EpisodeResult {
+    let cfg = navi_orchestrator::AgentConfig {
+        backbone: backbone.into(),
+        ..Default::default()
+    };
+    navi_eval::runner::run_one(
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        services,
+        "val_unseen",
+        "0",
+        &cfg,
+    )
+    .await
+}
+
 /// The built-in simulator with `episodes` per split and `max_actions` each.
 fn sim(episodes: usize, max_actions: u32) -> navi_sim::SimConfig {
     navi_sim::SimConfig {
@@ -71,19 +92,7 @@ async fn with_refusals(prompt: &str) -> navi_eval::runner::EpisodeResult {
     })
     .await
     .expect("cluster");
-    let cfg = navi_orchestrator::AgentConfig {
-        backbone: "emulator".into(),
-        ..Default::default()
-    };
-    navi_eval::runner::run_one(
-        cluster.env.clone(),
-        cluster.eval.clone(),
-        cluster.services.clone(),
-        "val_unseen",
-        "0",
-        &cfg,
-    )
-    .await
+    episode_zero(&cluster, cluster.services.clone(), "emulator").await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -142,25 +151,7 @@ async fn a_styled_emulator_backbone_answers_in_its_style_and_its_repairs_are_cou
     })
     .await
     .expect("cluster");
-    let run = |backbone: &str| {
-        let cfg = navi_orchestrator::AgentConfig {
-            backbone: backbone.into(),
-            ..Default::default()
-        };
-        let cluster = &cluster;
-        async move {
-            navi_eval::runner::run_one(
-                cluster.env.clone(),
-                cluster.eval.clone(),
-                cluster.services.clone(),
-                "val_unseen",
-                "0",
-                &cfg,
-            )
-            .await
-        }
-    };
-    let styled = run("emulator+two_objects").await;
+    let styled = episode_zero(&cluster, cluster.services.clone(), "emulator+two_objects").await;
     assert!(styled.error.is_none(), "{:?}", styled.error);
     // Every answer split in two objects costs one repair round.
     assert!(styled.outcome.vlm_calls >= 3, "{:?}", styled.outcome);
@@ -171,7 +162,7 @@ async fn a_styled_emulator_backbone_answers_in_its_style_and_its_repairs_are_cou
     );
     assert!(styled.outcome.extra_input_tokens > 0);
     assert!(styled.outcome.input_tokens > styled.outcome.extra_input_tokens);
-    let clean = run("emulator").await;
+    let clean = episode_zero(&cluster, cluster.services.clone(), "emulator").await;
     assert!(clean.error.is_none(), "{:?}", clean.error);
     assert_eq!(clean.outcome.extra_rounds, 0, "{:?}", clean.outcome);
 }
@@ -204,19 +195,7 @@ async fn an_episode_whose_place_service_is_away_at_first_is_resumed_not_lost() {
         navi_service::runner::connect_lazy(&format!("http://{addr}")).expect("channel"),
     );
     services.policy.patience = std::time::Duration::ZERO;
-    let cfg = navi_orchestrator::AgentConfig {
-        backbone: "emulator".into(),
-        ..Default::default()
-    };
-    let r = navi_eval::runner::run_one(
-        cluster.env.clone(),
-        cluster.eval.clone(),
-        services,
-        "val_unseen",
-        "0",
-        &cfg,
-    )
-    .await;
+    let r = episode_zero(&cluster, services, "emulator").await;
     assert!(r.error.is_none(), "{:?}", r.error);
     assert_eq!(r.attempts, 2, "the first try met no place service");
     assert!(r.actions > 20, "the resumed episode ran: {}", r.actions);

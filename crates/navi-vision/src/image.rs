@@ -1,7 +1,7 @@
 //! Decoding, validating and encoding images with OpenCV.
 
 use crate::VisionError;
-use navi_domain::{EncodedImage, ImageEncoding, ImageLimits, RgbImage};
+use navi_domain::{EncodedImage, ImageEncoding, ImageError, ImageLimits, RgbImage};
 use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Vector, VectorToVec};
 use opencv::{imgcodecs, imgproc};
 
@@ -12,7 +12,7 @@ use opencv::{imgcodecs, imgproc};
 pub const MIN_SIDE_PX: u32 = 16;
 
 /// Validates `img` against `limits` and decodes it to RGB. The true size is read from
-/// the encoded header ([`crate::header::probe`]) and must match the declared one
+/// the encoded header ([`EncodedImage::check_header`]) and must match the declared one
 /// before any decoder runs, so a small payload cannot make the decoder allocate for a
 /// frame larger than the limits; the decoded size is checked again after.
 pub fn decode(img: &EncodedImage, limits: &ImageLimits) -> Result<RgbImage, VisionError> {
@@ -27,19 +27,26 @@ pub fn decode(img: &EncodedImage, limits: &ImageLimits) -> Result<RgbImage, Visi
     if img.encoding == ImageEncoding::RawRgb8 {
         return Ok(RgbImage::new(img.width, img.height, img.data.clone())?);
     }
-    let (true_w, true_h) =
-        crate::header::probe(img.encoding, &img.data).map_err(|e| VisionError::Decode {
+    img.check_header().map_err(|e| match e {
+        ImageError::DimensionMismatch {
+            declared_w,
+            declared_h,
+            actual_w,
+            actual_h,
+        } => VisionError::DimensionMismatch {
+            declared_w,
+            declared_h,
+            actual_w,
+            actual_h,
+        },
+        other => VisionError::Decode {
             encoding: img.encoding,
-            reason: e.to_string(),
-        })?;
-    if (true_w, true_h) != (img.width, img.height) {
-        return Err(VisionError::DimensionMismatch {
-            declared_w: img.width,
-            declared_h: img.height,
-            actual_w: true_w,
-            actual_h: true_h,
-        });
-    }
+            reason: match other {
+                ImageError::Header(h) => h.to_string(),
+                o => o.to_string(),
+            },
+        },
+    })?;
     let buf = Vector::<u8>::from_slice(&img.data);
     let bgr = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_COLOR).map_err(|e| {
         // OpenCV's text names its own source lines; the client gets ours.

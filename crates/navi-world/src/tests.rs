@@ -646,12 +646,12 @@ fn plain_surfaces_remove_the_texture_and_keep_the_geometry() {
         position: textured
             .nav()
             .sample_navigable(&mut ChaCha8Rng::seed_from_u64(3))
-            .unwrap(),
+            .expect("a generated home has navigable floor"),
         yaw_rad: 1.1,
     };
     let cfg = RenderConfig::default();
     let width = cfg.width;
-    let mut r = Renderer::new(cfg).unwrap();
+    let mut r = Renderer::new(cfg).expect("the default render config is valid");
     let a = r.render(&textured, &pose).clone();
     let b = r.render(&plain, &pose).clone();
     assert_eq!(a.labels, b.labels, "the same surfaces are seen");
