@@ -44,17 +44,21 @@ pub enum Command {
         /// Split to run on the environment (built-in: train, val_seen, val_unseen).
         #[arg(long)]
         split: Option<String>,
-        /// Use running services instead of starting them: gRPC URLs of each.
-        #[arg(long, requires_all = ["reasoning", "localnav", "place"])]
+        /// An environment (and evaluator) that already runs, as a gRPC URL: the
+        /// agent's services start in this process unless they are named too.
+        #[arg(long)]
         environment: Option<String>,
+        /// A reasoning service that already runs (gRPC URL).
         #[arg(long)]
         reasoning: Option<String>,
+        /// A local-navigation service that already runs (gRPC URL).
         #[arg(long)]
         localnav: Option<String>,
+        /// A place service that already runs (gRPC URL).
         #[arg(long)]
         place: Option<String>,
-        /// Perception gRPC URL (optional).
-        #[arg(long, requires = "environment")]
+        /// A perception service that already runs (gRPC URL).
+        #[arg(long)]
         perception: Option<String>,
         /// At most this many episodes, in file order.
         #[arg(long, default_value_t = 1000)]
@@ -81,6 +85,21 @@ pub enum Command {
     Eval {
         #[command(subcommand)]
         what: Eval,
+    },
+    /// The contract suite for an environment adapter: drives its Environment and
+    /// Evaluator through every rule (listing and paging, reset, step counters, the
+    /// BodySpec's turn and forward steps, STOP, the action limit, unknown and closed
+    /// sessions, images, error details, the metrics of a scripted path), prints each
+    /// rule's verdict and exits non-zero naming the rules that failed.
+    Conformance {
+        /// The adapter's gRPC URL (Environment and Evaluator on one address).
+        #[arg(long)]
+        environment: String,
+        /// The split whose first episode the rules use.
+        #[arg(long, default_value = "val_unseen")]
+        split: String,
+        #[arg(long)]
+        json: bool,
     },
     /// Lists every gRPC service and method of the navi.v1 contracts.
     Services {

@@ -40,6 +40,18 @@ pub struct ClusterOptions {
     pub backbones: Vec<String>,
 }
 
+/// The Redis the evaluation commands cache answers and embeddings in:
+/// `NAVI_REDIS_URL` (read through the typed globals), else the local default.
+pub fn redis_url() -> anyhow::Result<Option<String>> {
+    let global =
+        navi_service::GlobalConfig::from_source(&navi_service::EnvSource::from_process()?)?;
+    Ok(Some(
+        global
+            .redis_url
+            .unwrap_or_else(|| "redis://127.0.0.1:6379".into()),
+    ))
+}
+
 /// The prefix of the emulator's reply-style backbones.
 pub const STYLED_EMULATOR: &str = "emulator+";
 
@@ -115,20 +127,25 @@ async fn listener() -> anyhow::Result<(tokio::net::TcpListener, SocketAddr)> {
     Ok((l, a))
 }
 
-async fn channel(addr: SocketAddr) -> anyhow::Result<navi_service::runner::Channel> {
-    connect_uri(&format!("http://{addr}")).await
-}
-
 const MAX_MSG: usize = 64 << 20;
 
-/// Addresses of services that already run (each its own process, or elsewhere).
-#[derive(Debug, Clone)]
+/// Addresses of services that already run (each its own process, or elsewhere);
+/// the cluster starts in this process every service not named here.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Remote {
-    pub environment: String,
-    pub reasoning: String,
-    pub localnav: String,
-    pub place: String,
+    pub environment: Option<String>,
+    pub reasoning: Option<String>,
+    pub localnav: Option<String>,
+    pub place: Option<String>,
     pub perception: Option<String>,
+}
+
+impl Remote {
+    /// Every agent service runs elsewhere: nothing but the environment's simulator
+    /// (if that is not named either) starts here.
+    pub fn is_agent_remote(&self) -> bool {
+        self.reasoning.is_some() && self.localnav.is_some() && self.place.is_some()
+    }
 }
 
 async fn connect_uri(uri: &str) -> anyhow::Result<navi_service::runner::Channel> {
@@ -138,40 +155,21 @@ async fn connect_uri(uri: &str) -> anyhow::Result<navi_service::runner::Channel>
 }
 
 impl Cluster {
-    /// Clients of services that already run; nothing is spawned.
-    pub async fn connect(remote: &Remote) -> anyhow::Result<Cluster> {
-        let sim = connect_uri(&remote.environment).await?;
-        let perception = match &remote.perception {
-            Some(uri) => Some(
-                PerceptionClient::new(connect_uri(uri).await?)
-                    .max_decoding_message_size(MAX_MSG)
-                    .max_encoding_message_size(MAX_MSG),
-            ),
-            None => None,
-        };
-        Ok(Cluster {
-            addrs: Vec::new(),
-            env: EnvironmentClient::new(sim.clone()).max_decoding_message_size(MAX_MSG),
-            eval: EvaluatorClient::new(sim),
-            services: Services {
-                reasoning: ReasoningClient::new(connect_uri(&remote.reasoning).await?)
-                    .max_decoding_message_size(MAX_MSG)
-                    .max_encoding_message_size(MAX_MSG),
-                localnav: LocalNavClient::new(connect_uri(&remote.localnav).await?)
-                    .max_decoding_message_size(MAX_MSG)
-                    .max_encoding_message_size(MAX_MSG),
-                place: PlaceClient::new(connect_uri(&remote.place).await?)
-                    .max_decoding_message_size(MAX_MSG)
-                    .max_encoding_message_size(MAX_MSG),
-                perception: perception.clone(),
-                policy: Default::default(),
-            },
-            perception,
-            stops: Vec::new(),
-        })
+    /// Every service in this process.
+    pub async fn start(opts: ClusterOptions) -> anyhow::Result<Cluster> {
+        Cluster::start_with(opts, &Remote::default()).await
     }
 
-    pub async fn start(opts: ClusterOptions) -> anyhow::Result<Cluster> {
+    /// The services `remote` names are used where they run; every other one is
+    /// started in this process (an outside environment with the agent's own
+    /// services, say, or running agent services on the built-in simulator).
+    pub async fn start_with(opts: ClusterOptions, remote: &Remote) -> anyhow::Result<Cluster> {
+        anyhow::ensure!(
+            !opts.oracle_perception
+                || (remote.environment.is_none() && remote.perception.is_none()),
+            "oracle perception needs the built-in simulator and this process's perception \
+             (it answers from the label maps of the frames the simulator rendered)"
+        );
         let mut stops = Vec::new();
         let mut addrs = Vec::new();
         macro_rules! spawn {
@@ -197,129 +195,152 @@ impl Cluster {
         let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
             .join(navi_perception::navi_seg::CARD_FILE)
             .exists();
-        if has_model {
-            let (l, a) = listener().await?;
-            addrs.push(("perception", a));
-            percfg.server.max_message_bytes = MAX_MSG;
-            let po: Option<std::sync::Arc<dyn navi_perception::OracleLabels>> = oracle
-                .clone()
-                .map(|o| std::sync::Arc::new(SimOracle(o)) as _);
-            spawn!("perception", |stop| navi_perception::run_with_oracle(
-                percfg, l, stop, po
-            ));
-        } else {
-            tracing::warn!(
-                model_dir = %percfg.model_dir.display(),
-                "no navi-seg model: perception not started"
-            );
-        }
-
-        // navi-rules (in the emulator and in the reasoning service) asks perception
-        // for detections and scene labels; without the model it ranks by direction.
-        let perception_url = addrs
-            .iter()
-            .find(|(n, _)| *n == "perception")
-            .map(|(_, a)| format!("http://{a}"));
-        let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> = match perception_url
-            .as_ref()
-            .filter(|_| opts.emulator_evidence)
-        {
-            Some(url) => std::sync::Arc::new(navi_reasoning::perception::PerceptionEvidence::new(
-                navi_service::runner::connect_lazy(url)?,
-                "",
-                MAX_MSG,
-            )),
-            None => std::sync::Arc::new(navi_reasoning::rules::NoEvidence),
+        // The URL perception answers on: the running one, or this process's when the
+        // shipped navi-seg model is present.
+        let perception_url = match &remote.perception {
+            Some(url) => Some(url.clone()),
+            None if has_model => {
+                let (l, a) = listener().await?;
+                addrs.push(("perception", a));
+                percfg.server.max_message_bytes = MAX_MSG;
+                let po: Option<std::sync::Arc<dyn navi_perception::OracleLabels>> = oracle
+                    .clone()
+                    .map(|o| std::sync::Arc::new(SimOracle(o)) as _);
+                spawn!("perception", |stop| navi_perception::run_with_oracle(
+                    percfg, l, stop, po
+                ));
+                Some(format!("http://{a}"))
+            }
+            None => {
+                tracing::warn!(
+                    model_dir = %percfg.model_dir.display(),
+                    "no navi-seg model: perception not started"
+                );
+                None
+            }
         };
-        let (l, a) = listener().await?;
-        addrs.push(("vlm-emulator", a));
-        let emu_addr = a;
-        // Answers grounded in oracle perception are other answers: a model id of
-        // their own keeps the response cache from mixing the two.
-        let mut emulator = opts.emulator.clone();
-        if opts.oracle_perception {
-            emulator.model = format!("{}-oracle-perception", emulator.model);
-        }
-        let emu = navi_reasoning::emulator::Emulator::with_evidence(emulator.clone(), evidence);
-        spawn!("vlm-emulator", |stop| navi_reasoning::emulator::serve(
-            emu, l, stop
-        ));
 
-        let (l, a) = listener().await?;
-        addrs.push(("environment+evaluator", a));
-        let mut sim = opts.sim.clone();
-        sim.server.max_message_bytes = MAX_MSG;
-        let so = oracle.clone();
-        spawn!("sim", |stop| navi_sim::run_with_oracle(sim, l, stop, so));
-
-        let (l, a) = listener().await?;
-        addrs.push(("reasoning", a));
-        let mut rcfg = navi_reasoning::ReasoningConfig::ephemeral();
-        rcfg.server.max_message_bytes = MAX_MSG;
-        rcfg.redis_url = opts.redis_url.clone();
-        rcfg.cache_enabled = opts.redis_url.is_some();
-        rcfg.perception_url = perception_url.clone();
-        let mut backbone = navi_reasoning::BackboneConfig::openai(
-            "emulator",
-            &format!("http://{emu_addr}/v1"),
-            &emulator.model,
-        );
-        backbone.max_concurrency = opts.vlm_concurrency.max(1);
-        rcfg.backbones.push(backbone);
-        for (name, style) in styled_backbones(&opts.backbones)? {
-            let mut b = navi_reasoning::BackboneConfig::openai(
-                &name,
-                &format!("http://{emu_addr}/v1"),
-                &format!("{}+{style}", emulator.model),
-            );
-            b.max_concurrency = opts.vlm_concurrency.max(1);
-            rcfg.backbones.push(b);
-        }
-        spawn!("reasoning", |stop| navi_reasoning::run(rcfg, l, stop));
-
-        let (l, a) = listener().await?;
-        addrs.push(("localnav", a));
-        // Local navigation takes its NAVI_LOCALNAV_* knobs (the tracker's, say) as the
-        // served binary does, on its own loopback port.
-        let mut lcfg = navi_localnav::LocalNavConfig::from_source(
-            &navi_service::config::EnvSource::from_process()?,
-        )?;
-        lcfg.server = navi_service::config::ServerConfig::ephemeral();
-        lcfg.server.max_message_bytes = MAX_MSG;
-        spawn!("localnav", |stop| navi_localnav::run(lcfg, l, stop));
-
-        let (l, a) = listener().await?;
-        addrs.push(("place", a));
-        let mut pcfg = navi_place::PlaceConfig::default();
-        pcfg.server.max_message_bytes = MAX_MSG;
-        pcfg.redis_url = opts.redis_url.clone();
-        spawn!("place", |stop| navi_place::run(pcfg, l, stop));
-
-        let find = |name: &str| {
-            addrs
-                .iter()
-                .find(|(n, _)| *n == name)
-                .map(|(_, a)| *a)
-                .context("address")
+        let environment = match &remote.environment {
+            Some(url) => url.clone(),
+            None => {
+                let (l, a) = listener().await?;
+                addrs.push(("environment+evaluator", a));
+                let mut sim = opts.sim.clone();
+                sim.server.max_message_bytes = MAX_MSG;
+                let so = oracle.clone();
+                spawn!("sim", |stop| navi_sim::run_with_oracle(sim, l, stop, so));
+                format!("http://{a}")
+            }
         };
-        let sim_ch = channel(find("environment+evaluator")?).await?;
-        let perception = match find("perception") {
-            // The service loads its model before it serves: connect lazily.
-            Ok(a) => Some(
-                PerceptionClient::new(navi_service::runner::connect_lazy(&format!("http://{a}"))?)
+
+        let reasoning = match &remote.reasoning {
+            Some(url) => url.clone(),
+            None => {
+                // navi-rules (in the emulator and in the reasoning service) asks
+                // perception for detections and scene labels; without it, it ranks by
+                // direction.
+                let evidence: std::sync::Arc<dyn navi_reasoning::rules::Evidence> =
+                    match perception_url.as_ref().filter(|_| opts.emulator_evidence) {
+                        Some(url) => std::sync::Arc::new(
+                            navi_reasoning::perception::PerceptionEvidence::new(
+                                navi_service::runner::connect_lazy(url)?,
+                                "",
+                                MAX_MSG,
+                            ),
+                        ),
+                        None => std::sync::Arc::new(navi_reasoning::rules::NoEvidence),
+                    };
+                let (l, emu_addr) = listener().await?;
+                addrs.push(("vlm-emulator", emu_addr));
+                // Answers grounded in oracle perception are other answers: a model id
+                // of their own keeps the response cache from mixing the two.
+                let mut emulator = opts.emulator.clone();
+                if opts.oracle_perception {
+                    emulator.model = format!("{}-oracle-perception", emulator.model);
+                }
+                let emu =
+                    navi_reasoning::emulator::Emulator::with_evidence(emulator.clone(), evidence);
+                spawn!("vlm-emulator", |stop| navi_reasoning::emulator::serve(
+                    emu, l, stop
+                ));
+
+                let (l, a) = listener().await?;
+                addrs.push(("reasoning", a));
+                let mut rcfg = navi_reasoning::ReasoningConfig::ephemeral();
+                rcfg.server.max_message_bytes = MAX_MSG;
+                rcfg.redis_url = opts.redis_url.clone();
+                rcfg.cache_enabled = opts.redis_url.is_some();
+                rcfg.perception_url = perception_url.clone();
+                let mut backbone = navi_reasoning::BackboneConfig::openai(
+                    "emulator",
+                    &format!("http://{emu_addr}/v1"),
+                    &emulator.model,
+                );
+                backbone.max_concurrency = opts.vlm_concurrency.max(1);
+                rcfg.backbones.push(backbone);
+                for (name, style) in styled_backbones(&opts.backbones)? {
+                    let mut b = navi_reasoning::BackboneConfig::openai(
+                        &name,
+                        &format!("http://{emu_addr}/v1"),
+                        &format!("{}+{style}", emulator.model),
+                    );
+                    b.max_concurrency = opts.vlm_concurrency.max(1);
+                    rcfg.backbones.push(b);
+                }
+                spawn!("reasoning", |stop| navi_reasoning::run(rcfg, l, stop));
+                format!("http://{a}")
+            }
+        };
+
+        let localnav = match &remote.localnav {
+            Some(url) => url.clone(),
+            None => {
+                let (l, a) = listener().await?;
+                addrs.push(("localnav", a));
+                // Local navigation takes its NAVI_LOCALNAV_* knobs (the tracker's,
+                // say) as the served binary does, on its own loopback port.
+                let mut lcfg = navi_localnav::LocalNavConfig::from_source(
+                    &navi_service::config::EnvSource::from_process()?,
+                )?;
+                lcfg.server = navi_service::config::ServerConfig::ephemeral();
+                lcfg.server.max_message_bytes = MAX_MSG;
+                spawn!("localnav", |stop| navi_localnav::run(lcfg, l, stop));
+                format!("http://{a}")
+            }
+        };
+
+        let place = match &remote.place {
+            Some(url) => url.clone(),
+            None => {
+                let (l, a) = listener().await?;
+                addrs.push(("place", a));
+                let mut pcfg = navi_place::PlaceConfig::default();
+                pcfg.server.max_message_bytes = MAX_MSG;
+                pcfg.redis_url = opts.redis_url.clone();
+                spawn!("place", |stop| navi_place::run(pcfg, l, stop));
+                format!("http://{a}")
+            }
+        };
+
+        let sim_ch = connect_uri(&environment).await?;
+        // A perception of this process loads its model before it serves: connect
+        // lazily (and a running one may come up after us).
+        let perception = match &perception_url {
+            Some(url) => Some(
+                PerceptionClient::new(navi_service::runner::connect_lazy(url)?)
                     .max_decoding_message_size(MAX_MSG)
                     .max_encoding_message_size(MAX_MSG),
             ),
-            Err(_) => None,
+            None => None,
         };
         let services = Services {
-            reasoning: ReasoningClient::new(channel(find("reasoning")?).await?)
+            reasoning: ReasoningClient::new(connect_uri(&reasoning).await?)
                 .max_decoding_message_size(MAX_MSG)
                 .max_encoding_message_size(MAX_MSG),
-            localnav: LocalNavClient::new(channel(find("localnav")?).await?)
+            localnav: LocalNavClient::new(connect_uri(&localnav).await?)
                 .max_decoding_message_size(MAX_MSG)
                 .max_encoding_message_size(MAX_MSG),
-            place: PlaceClient::new(channel(find("place")?).await?)
+            place: PlaceClient::new(connect_uri(&place).await?)
                 .max_decoding_message_size(MAX_MSG)
                 .max_encoding_message_size(MAX_MSG),
             perception: perception.clone(),

@@ -58,22 +58,51 @@ fn print_services(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Variables `navi` reads besides the globals and the sections of the services it
-/// embeds: the operator's API key, the sweep worker's metrics address, and the test
-/// suite's own (`NAVI_TEST_*`, exported by `tools/dev.sh test`).
-const CLI_VARS: [&str; 3] = ["NAVI_API_KEY", "NAVI_WORKER_METRICS_LISTEN", "NAVI_TEST_"];
-
 fn telemetry() -> anyhow::Result<navi_service::telemetry::TelemetryGuard> {
     let src = navi_service::EnvSource::from_process()?;
     // A misspelt variable fails here, named, instead of being ignored.
-    src.check_known_with(&CLI_VARS)?;
+    // (`navi`'s own variables are navi_service::config::CLIENT_VARS.)
+    src.check_known()?;
     let global = navi_service::GlobalConfig::from_source(&src)?;
     // Keep the demo quiet unless asked: warnings only by default.
     let global = navi_service::GlobalConfig {
-        log: std::env::var("NAVI_LOG").unwrap_or_else(|_| "warn".into()),
+        log: src.get("NAVI_LOG").unwrap_or("warn").to_string(),
         ..global
     };
     Ok(navi_service::telemetry::init(&global, "navi")?)
+}
+
+/// `navi conformance`: every rule's verdict; an error naming the failed rules.
+async fn conformance(url: &str, split: &str, json: bool) -> anyhow::Result<()> {
+    let ch = navi_service::runner::connect(url)
+        .await
+        .with_context(|| format!("connecting to {url}"))?;
+    let env = navi_proto::v1::environment_client::EnvironmentClient::new(ch.clone())
+        .max_decoding_message_size(64 << 20);
+    let eval = navi_proto::v1::evaluator_client::EvaluatorClient::new(ch)
+        .max_decoding_message_size(64 << 20);
+    let report = navi_eval::conformance::check(env, eval, split).await;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        for r in &report.rules {
+            let v = match r.verdict {
+                navi_eval::conformance::Verdict::Passed => "ok",
+                navi_eval::conformance::Verdict::Failed => "FAILED",
+                navi_eval::conformance::Verdict::Skipped => "skipped",
+            };
+            println!("{:<24} {:<8} {}", r.name, v, r.detail);
+        }
+    }
+    let failed = report.failed();
+    anyhow::ensure!(
+        failed.is_empty(),
+        "{url}: {} of {} rules failed: {}",
+        failed.len(),
+        report.rules.len(),
+        failed.join(", ")
+    );
+    Ok(())
 }
 
 /// One JSON document with `--json`; otherwise a line per top-level key.
@@ -99,7 +128,8 @@ struct RunArgs {
     dataset: Option<std::path::PathBuf>,
     /// The split to run on a remote environment.
     split: Option<String>,
-    remote: Option<cluster::Remote>,
+    /// Services that already run; the others start in this process.
+    remote: cluster::Remote,
     episodes: usize,
     agent: AgentArgs,
 }
@@ -127,9 +157,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         (None, Some(s)) => s.as_str(),
         (None, None) => "val_unseen",
     };
-    let redis_url = std::env::var("NAVI_REDIS_URL")
-        .ok()
-        .or_else(|| Some("redis://127.0.0.1:6379".into()));
+    let redis_url = cluster::redis_url()?;
     let mut sim = navi_sim::SimConfig {
         episodes_per_split: episodes.max(1),
         datasets: dataset
@@ -140,43 +168,28 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     };
     world.apply(&mut sim);
     let started = std::time::Instant::now();
-    let mut cluster = match &remote {
-        Some(r) => cluster::Cluster::connect(r).await?,
-        None => {
-            cluster::Cluster::start(cluster::ClusterOptions {
-                sim,
-                emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-                redis_url,
-                vlm_concurrency: 8,
-                emulator_evidence: true,
-                oracle_perception: world.oracle_perception,
-                backbones: vec![backbone.clone()],
-            })
-            .await?
-        }
-    };
-    if !json && remote.is_none() {
+    let mut cluster = cluster::Cluster::start_with(
+        cluster::ClusterOptions {
+            sim,
+            emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+            redis_url,
+            vlm_concurrency: 8,
+            emulator_evidence: true,
+            oracle_perception: world.oracle_perception,
+            backbones: vec![backbone.clone()],
+        },
+        &remote,
+    )
+    .await?;
+    if !json && !cluster.addrs.is_empty() {
         println!("navi: services on loopback");
         for (name, addr) in &cluster.addrs {
             println!("  {name:<22} {addr}");
         }
     }
-    let list = cluster
-        .env
-        .list_episodes(navi_proto::v1::ListEpisodesRequest {
-            split: split.into(),
-            page_size: episodes.min(1000) as u32,
-            page_token: String::new(),
-        })
+    let ids = navi_eval::runner::episode_ids(&mut cluster.env, split, episodes)
         .await
-        .with_context(|| format!("listing the episodes of {split}"))?
-        .into_inner();
-    let ids: Vec<String> = list
-        .episodes
-        .into_iter()
-        .map(|e| e.episode_id)
-        .take(episodes)
-        .collect();
+        .with_context(|| format!("listing the episodes of {split}"))?;
     let (hops_budget, graph) = hops.loop_params();
     let mut params = serde_json::json!({ "hops": hops_budget, "graph": graph, "refine": refine });
     for kv in &loop_params {
@@ -316,6 +329,11 @@ fn main() -> anyhow::Result<()> {
         Command::Robots(op) => rt.block_on(navi_cli::missions::robots(op)),
         Command::Mission { what } => rt.block_on(navi_cli::missions::mission(what)),
         Command::Services { json } => print_services(json),
+        Command::Conformance {
+            environment,
+            split,
+            json,
+        } => rt.block_on(conformance(&environment, &split, json)),
         Command::Sweep(args) => rt.block_on(navi_cli::sweep::sweep(args)),
         Command::Worker(args) => rt.block_on(navi_cli::sweep::worker(args)),
         Command::Report(args) => rt.block_on(navi_cli::sweep::report(args)),
@@ -423,7 +441,7 @@ fn main() -> anyhow::Result<()> {
         Command::Demo { episodes, agent } => rt.block_on(run_episodes(RunArgs {
             dataset: None,
             split: None,
-            remote: None,
+            remote: cluster::Remote::default(),
             episodes,
             agent,
         })),
@@ -440,17 +458,12 @@ fn main() -> anyhow::Result<()> {
         } => rt.block_on(run_episodes(RunArgs {
             dataset: episodes,
             split,
-            remote: match (environment, reasoning, localnav, place) {
-                (Some(environment), Some(reasoning), Some(localnav), Some(place)) => {
-                    Some(cluster::Remote {
-                        environment,
-                        reasoning,
-                        localnav,
-                        place,
-                        perception,
-                    })
-                }
-                _ => None,
+            remote: cluster::Remote {
+                environment,
+                reasoning,
+                localnav,
+                place,
+                perception,
             },
             episodes: limit,
             agent,

@@ -24,6 +24,11 @@ pub struct ServeArgs {
     /// Requests per second per API key.
     #[arg(long, default_value_t = 50.0)]
     pub rate_per_s: f64,
+    /// Agent services that already run, `NAME=URL,...` over reasoning, localnav,
+    /// place and perception (as `navi sweep --cluster`); the others start in this
+    /// process. Missions move robots, so an environment is never used here.
+    #[arg(long)]
+    pub cluster: Option<String>,
 }
 
 #[derive(Args)]
@@ -99,22 +104,38 @@ pub enum MissionCmd {
     },
 }
 
-fn database(arg: Option<String>) -> anyhow::Result<String> {
-    arg.or_else(|| std::env::var("NAVI_DATABASE_URL").ok())
+fn database(arg: Option<String>, global: &navi_service::GlobalConfig) -> anyhow::Result<String> {
+    arg.or_else(|| global.database_url.as_ref().map(|s| s.expose().to_string()))
         .context("a Postgres URL is needed: --database or NAVI_DATABASE_URL")
 }
 
 pub async fn serve(a: ServeArgs) -> anyhow::Result<()> {
-    let pool = navi_store::connect(&database(a.database)?, 16).await?;
-    let cluster = crate::cluster::Cluster::start(crate::cluster::ClusterOptions {
-        sim: navi_sim::SimConfig::default(),
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: std::env::var("NAVI_REDIS_URL").ok(),
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: false,
-        backbones: Vec::new(),
-    })
+    let env = navi_service::EnvSource::from_process()?;
+    let global = navi_service::GlobalConfig::from_source(&env)?;
+    let pool = navi_store::connect(&database(a.database, &global)?, 16).await?;
+    let remote = match &a.cluster {
+        Some(spec) => {
+            let r = crate::sweep::parse_cluster(spec)?;
+            anyhow::ensure!(
+                r.environment.is_none(),
+                "--cluster: missions move robots; name reasoning, localnav, place or perception"
+            );
+            r
+        }
+        None => crate::cluster::Remote::default(),
+    };
+    let cluster = crate::cluster::Cluster::start_with(
+        crate::cluster::ClusterOptions {
+            sim: navi_sim::SimConfig::default(),
+            emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+            redis_url: global.redis_url.clone(),
+            vlm_concurrency: 8,
+            emulator_evidence: true,
+            oracle_perception: false,
+            backbones: Vec::new(),
+        },
+        &remote,
+    )
     .await?;
     for (name, addr) in &cluster.addrs {
         eprintln!("{name}: http://{addr}");
@@ -144,7 +165,9 @@ pub async fn serve(a: ServeArgs) -> anyhow::Result<()> {
 pub async fn tenant(cmd: TenantCmd) -> anyhow::Result<()> {
     match cmd {
         TenantCmd::Create { name, database: db } => {
-            let pool = navi_store::connect(&database(db)?, 2).await?;
+            let global =
+                navi_service::GlobalConfig::from_source(&navi_service::EnvSource::from_process()?)?;
+            let pool = navi_store::connect(&database(db, &global)?, 2).await?;
             navi_store::migrate(&pool).await?;
             let store = navi_missions::store::MissionStore::new(pool);
             let (id, key) = navi_missions::auth::bootstrap_tenant(&store, &name).await?;
@@ -170,7 +193,12 @@ impl Client {
         let key = op
             .key
             .clone()
-            .or_else(|| std::env::var("NAVI_API_KEY").ok())
+            .or_else(|| {
+                navi_service::EnvSource::from_process()
+                    .ok()?
+                    .get("NAVI_API_KEY")
+                    .map(str::to_string)
+            })
             .context("an operator key is needed: --key or NAVI_API_KEY")?;
         let mut b = reqwest::Client::builder();
         if let Some(t) = timeout {

@@ -41,8 +41,9 @@ pub struct SweepArgs {
     /// the embedded SQLite store).
     #[arg(long, env = "NAVI_DATABASE_URL", hide_env_values = true, default_value = DEFAULT_STORE)]
     pub store: String,
-    /// Use running services instead of starting them:
-    /// `environment=URL,reasoning=URL,localnav=URL,place=URL[,perception=URL]`.
+    /// Use running services instead of starting them, `NAME=URL,...` over
+    /// environment, reasoning, localnav, place and perception (the others start in
+    /// this process).
     #[arg(long)]
     pub cluster: Option<String>,
     /// Action limit per episode (the simulator's; default: the simulator's default).
@@ -153,74 +154,75 @@ pub fn shown(url: &str) -> String {
     }
 }
 
-/// Parses `environment=URL,reasoning=URL,localnav=URL,place=URL[,perception=URL]`.
+/// A metric with three decimals, or "n/a" where it was not computed (NaN).
+fn metric3(x: f64) -> String {
+    if x.is_nan() {
+        "n/a".into()
+    } else {
+        format!("{x:.3}")
+    }
+}
+
+/// Parses `NAME=URL[,NAME=URL...]` over environment, reasoning, localnav, place and
+/// perception: the services that already run; the cluster starts the others.
 pub fn parse_cluster(spec: &str) -> anyhow::Result<Remote> {
-    let mut get = std::collections::HashMap::new();
+    let mut remote = Remote::default();
     for part in spec.split(',').filter(|p| !p.trim().is_empty()) {
         let (k, v) = part
             .split_once('=')
             .with_context(|| format!("--cluster: {part:?} is not name=URL"))?;
-        let k = k.trim();
-        if !matches!(
-            k,
-            "environment" | "reasoning" | "localnav" | "place" | "perception"
-        ) {
-            anyhow::bail!(
-                "--cluster: unknown service {k:?} (environment, reasoning, localnav, place, perception)"
-            );
-        }
-        get.insert(k.to_string(), v.trim().to_string());
+        let slot = match k.trim() {
+            "environment" => &mut remote.environment,
+            "reasoning" => &mut remote.reasoning,
+            "localnav" => &mut remote.localnav,
+            "place" => &mut remote.place,
+            "perception" => &mut remote.perception,
+            other => anyhow::bail!(
+                "--cluster: unknown service {other:?} (environment, reasoning, localnav, place, perception)"
+            ),
+        };
+        anyhow::ensure!(slot.is_none(), "--cluster: {} is named twice", k.trim());
+        let v = v.trim();
+        anyhow::ensure!(!v.is_empty(), "--cluster: {} has no URL", k.trim());
+        *slot = Some(v.to_string());
     }
-    let mut need = |k: &str| {
-        get.remove(k)
-            .with_context(|| format!("--cluster: no {k}=URL"))
-    };
-    Ok(Remote {
-        environment: need("environment")?,
-        reasoning: need("reasoning")?,
-        localnav: need("localnav")?,
-        place: need("place")?,
-        perception: get.remove("perception"),
-    })
-}
-
-fn redis_url() -> Option<String> {
-    std::env::var("NAVI_REDIS_URL")
-        .ok()
-        .or_else(|| Some("redis://127.0.0.1:6379".into()))
+    anyhow::ensure!(
+        remote != Remote::default(),
+        "--cluster: name at least one service, e.g. environment=http://127.0.0.1:50061"
+    );
+    Ok(remote)
 }
 
 /// The cluster a sweep's jobs run on: the running services of `--cluster` (given
-/// here, else the sweep's), or every service started in this process.
+/// here, else the sweep's), and every other service started in this process.
 pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result<Cluster> {
-    match cluster.or(setup.cluster.as_deref()) {
-        Some(spec) => Cluster::connect(&parse_cluster(spec)?).await,
-        None => {
-            let mut sim = navi_sim::SimConfig {
-                episodes_per_split: setup.episodes_per_split.max(1),
-                datasets: setup
-                    .dataset
-                    .iter()
-                    .map(|p| ("run".to_string(), p.clone()))
-                    .collect(),
-                ..navi_sim::SimConfig::default()
-            };
-            setup.world.apply(&mut sim);
-            if let Some(m) = setup.max_actions {
-                sim.max_actions = m;
-            }
-            Cluster::start(ClusterOptions {
-                sim,
-                emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-                redis_url: redis_url(),
-                vlm_concurrency: 8,
-                emulator_evidence: true,
-                oracle_perception: setup.world.oracle_perception,
-                backbones: setup.backbones.clone(),
-            })
-            .await
-        }
+    let remote = match cluster.or(setup.cluster.as_deref()) {
+        Some(spec) => parse_cluster(spec)?,
+        None => Remote::default(),
+    };
+    let mut sim = navi_sim::SimConfig {
+        episodes_per_split: setup.episodes_per_split.max(1),
+        datasets: setup
+            .dataset
+            .iter()
+            .map(|p| ("run".to_string(), p.clone()))
+            .collect(),
+        ..navi_sim::SimConfig::default()
+    };
+    setup.world.apply(&mut sim);
+    if let Some(m) = setup.max_actions {
+        sim.max_actions = m;
     }
+    let opts = ClusterOptions {
+        sim,
+        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
+        redis_url: crate::cluster::redis_url()?,
+        vlm_concurrency: 8,
+        emulator_evidence: true,
+        oracle_perception: setup.world.oracle_perception,
+        backbones: setup.backbones.clone(),
+    };
+    Cluster::start_with(opts, &remote).await
 }
 
 fn worker_config(id: String, sweep: i64, concurrency: usize, lease: &LeaseArgs) -> WorkerConfig {
@@ -284,21 +286,9 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         .with_context(|| format!("opening the store {}", shown(&args.store)))?;
     let cluster = cluster_for(&setup, None).await?;
     let mut env = cluster.env.clone();
-    let list = env
-        .list_episodes(navi_proto::v1::ListEpisodesRequest {
-            split: split.clone(),
-            page_size: args.limit.clamp(1, 1000) as u32,
-            page_token: String::new(),
-        })
+    let episode_ids = navi_eval::runner::episode_ids(&mut env, &split, args.limit)
         .await
-        .with_context(|| format!("listing the episodes of {split}"))?
-        .into_inner();
-    let episode_ids: Vec<String> = list
-        .episodes
-        .into_iter()
-        .map(|e| e.episode_id)
-        .take(args.limit)
-        .collect();
+        .with_context(|| format!("listing the episodes of {split}"))?;
     let configurations = args
         .hops
         .iter()
@@ -618,7 +608,7 @@ fn tables(r: &SweepReport) -> Tables {
                     .map(|(f, n)| format!("{} {n}", f.name()))
                     .collect::<Vec<_>>()
                     .join(", "),
-                format!("{:.3}", t.ndtw),
+                metric3(t.ndtw),
                 format!("{:.1}", t.mean_actions),
                 t.vlm_calls.to_string(),
                 if t.calls_recorded {
@@ -677,7 +667,7 @@ fn tables(r: &SweepReport) -> Tables {
                     .map(|v| format!("{v:.2}"))
                     .unwrap_or_else(|| "-".into()),
                 format!("{:.3}", e.spl),
-                format!("{:.3}", e.ndtw),
+                metric3(e.ndtw),
                 e.actions.to_string(),
                 e.vlm_calls.to_string(),
                 format!("{:.1}", e.wall_time_s),
@@ -875,14 +865,19 @@ mod tests {
         )
         .expect("parse");
         assert_eq!(
-            (r.environment.as_str(), r.place.as_str()),
-            ("http://a:1", "http://d:4")
+            (r.environment.as_deref(), r.place.as_deref()),
+            (Some("http://a:1"), Some("http://d:4"))
         );
-        assert!(r.perception.is_none());
+        assert!(r.perception.is_none() && r.is_agent_remote());
+        let only_env = parse_cluster("environment=http://a:1").expect("one service");
+        assert_eq!(only_env.environment.as_deref(), Some("http://a:1"));
+        assert!(!only_env.is_agent_remote());
         for bad in [
-            "environment=http://a:1",
             "environment=http://a:1,reasoning=x,localnav=y,place=z,gpu=w",
             "environment",
+            "environment=",
+            "environment=http://a:1,environment=http://b:2",
+            "",
         ] {
             assert!(parse_cluster(bad).is_err(), "{bad}");
         }

@@ -547,6 +547,7 @@ async fn the_robot_link_refuses_bad_credentials_and_bad_frames() {
             image_height: 48,
             forward_step_m: 0.25,
             turn_step_deg: 15.0,
+            camera_height_m: 1.25,
         })),
     };
     let jpeg = |w: u32, h: u32, extra: usize| {

@@ -319,8 +319,10 @@ async fn one_episode_is_one_trace_across_processes_and_every_service_has_metrics
     );
     assert!(procs::metric(&localnav, "navi_localnav_segments_total", &[]) > 0.0);
     let place = scrape("navi-place");
+    // One association per arrival: the episode's own length decides how many (the
+    // agent's perception runs in `navi`'s process here), at least one.
     assert!(
-        procs::metric(&place, "navi_place_associations_total", &[]) >= 2.0,
+        procs::metric(&place, "navi_place_associations_total", &[]) >= 1.0,
         "{place}"
     );
     cluster.assert_all_up();

@@ -87,6 +87,8 @@ pub struct BodySpec {
     pub forward_step_m: f64,
     pub turn_step_deg: f64,
     pub max_actions: u32,
+    /// Camera height above the floor, metres (the floor-point geometry's).
+    pub camera_height_m: f64,
 }
 
 impl BodySpec {
@@ -96,6 +98,18 @@ impl BodySpec {
             return 0;
         }
         (yaw_deg.abs() / self.turn_step_deg).round() as u32
+    }
+
+    /// Tangent of half the vertical field of view (square pixels).
+    pub fn tan_half_vfov(&self) -> f64 {
+        let aspect = f64::from(self.image_height) / f64::from(self.image_width.max(1));
+        (self.hfov_deg.to_radians() / 2.0).tan() * aspect
+    }
+
+    /// Where, as a fraction of the image height from the top, a level camera of this
+    /// body sees the floor `distance_m` ahead.
+    pub fn floor_row_fraction(&self, distance_m: f64) -> f64 {
+        0.5 + (self.camera_height_m / distance_m.max(1e-3)) / (2.0 * self.tan_half_vfov())
     }
 }
 
@@ -129,8 +143,22 @@ mod tests {
             forward_step_m: 0.25,
             turn_step_deg: 15.0,
             max_actions: 500,
+            camera_height_m: 1.25,
         };
         assert_eq!(body.turns_for(60.0), 4);
+        // 90 degrees square at 1.25 m: the floor 5.2 m ahead is row 0.62; a camera
+        // at 1.5 m sees the same floor point lower, a wider image higher.
+        assert!((body.floor_row_fraction(1.25 / 0.24) - 0.62).abs() < 1e-9);
+        let tall = BodySpec {
+            camera_height_m: 1.5,
+            ..body
+        };
+        assert!((tall.floor_row_fraction(1.25 / 0.24) - 0.644).abs() < 1e-9);
+        let wide = BodySpec {
+            image_height: 112,
+            ..body
+        };
+        assert!((wide.floor_row_fraction(1.25 / 0.24) - 0.74).abs() < 1e-9);
         assert_eq!(body.turns_for(-30.0), 2);
         assert_eq!(body.turns_for(7.0), 0);
     }

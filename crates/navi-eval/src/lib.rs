@@ -17,7 +17,10 @@
 //!   benchmarks of those services (privileged data chooses targets and measures
 //!   outcomes; the services receive RGB only). [`decompose`]: the decomposition
 //!   report over a file of R2R-CE episodes.
+//! - [`conformance`]: the contract suite an environment adapter runs
+//!   (`navi conformance --environment URL`).
 
+pub mod conformance;
 pub mod decompose;
 pub mod localnav;
 pub mod perception;

@@ -293,7 +293,19 @@ pub fn assemble(
             ne_ci: bootstrap_mean(&ne),
             spl_ci: bootstrap_mean(&spl),
             failures: crate::stats::breakdown(all.iter().map(|r| failure_of(r))),
-            ndtw: m(|r| r.metrics.ndtw),
+            // Over the episodes whose environment computed it (NaN: none did).
+            ndtw: {
+                let xs: Vec<f64> = all
+                    .iter()
+                    .map(|r| r.metrics.ndtw)
+                    .filter(|x| !x.is_nan())
+                    .collect();
+                if xs.is_empty() {
+                    f64::NAN
+                } else {
+                    mean(xs.into_iter())
+                }
+            },
             mean_actions: m(|r| f64::from(r.metrics.actions)),
             vlm_calls: if recorded {
                 group_calls.iter().map(|c| c.calls).sum()

@@ -17,6 +17,7 @@ pub struct EpisodeResult {
     pub oracle_success: bool,
     pub ne_m: f64,
     pub spl: f64,
+    /// NaN (`null` in JSON) where the environment computes no nDTW.
     pub ndtw: f64,
     pub path_length_m: f64,
     pub actions: u32,
@@ -67,7 +68,9 @@ impl EpisodeResult {
         if self.error.is_some() {
             self.success = false;
             self.spl = 0.0;
-            self.ndtw = 0.0;
+            if !self.ndtw.is_nan() {
+                self.ndtw = 0.0;
+            }
             if self.start_distance_m > 0.0 {
                 self.ne_m = self.start_distance_m;
             }
@@ -89,6 +92,8 @@ pub struct Summary {
     pub osr: f64,
     pub ne: f64,
     pub spl: f64,
+    /// Over the episodes the environment computed it for, an errored one as 0
+    /// (NaN, `null` in JSON, where it computed none).
     pub ndtw: f64,
     pub mean_actions: f64,
     pub vlm_calls: u32,
@@ -100,6 +105,46 @@ pub struct Summary {
     pub spl_ci: crate::stats::Interval,
     /// Failed episodes by where they were lost (every category, in ladder order).
     pub failures: Vec<(crate::stats::Failure, usize)>,
+}
+
+/// Pages `ListEpisodes` through until it has `limit` episode ids of `split` or the
+/// environment says there are no more (an empty `next_page_token`). A token that
+/// comes back twice is an environment's bug and an error, not an endless loop.
+pub async fn episode_ids(
+    env: &mut EnvironmentClient<Channel>,
+    split: &str,
+    limit: usize,
+) -> Result<Vec<String>, tonic::Status> {
+    let mut ids = Vec::new();
+    let mut token = String::new();
+    let mut seen = std::collections::HashSet::new();
+    while ids.len() < limit {
+        let page = env
+            .list_episodes(v1::ListEpisodesRequest {
+                split: split.into(),
+                page_size: (limit - ids.len()).min(1000) as u32,
+                page_token: token.clone(),
+            })
+            .await?
+            .into_inner();
+        ids.extend(
+            page.episodes
+                .into_iter()
+                .map(|e| e.episode_id)
+                .take(limit - ids.len()),
+        );
+        if page.next_page_token.is_empty() {
+            break;
+        }
+        if !seen.insert(page.next_page_token.clone()) {
+            return Err(tonic::Status::data_loss(format!(
+                "ListEpisodes returned the page token {:?} twice",
+                navi_service::error::echo(&page.next_page_token)
+            )));
+        }
+        token = page.next_page_token;
+    }
+    Ok(ids)
 }
 
 pub fn summarise(results: &[EpisodeResult]) -> Summary {
@@ -123,7 +168,18 @@ pub fn summarise(results: &[EpisodeResult]) -> Summary {
         osr: wilson(oracle, n).value,
         ne: mean(&ne),
         spl: mean(&spl),
-        ndtw: mean(&col(&|r| r.ndtw)),
+        ndtw: {
+            let computed = results.iter().any(|r| !r.ndtw.is_nan());
+            let xs: Vec<f64> = results
+                .iter()
+                .filter_map(|r| match (r.error.is_some(), r.ndtw.is_nan()) {
+                    (true, _) if computed => Some(0.0),
+                    (false, false) => Some(r.ndtw),
+                    _ => None,
+                })
+                .collect();
+            if xs.is_empty() { f64::NAN } else { mean(&xs) }
+        },
         mean_actions: mean(&col(&|r| f64::from(r.actions))),
         vlm_calls: results.iter().map(|r| r.outcome.vlm_calls).sum(),
         cost_usd: results.iter().map(|r| r.outcome.cost_usd).sum(),
@@ -231,7 +287,7 @@ pub async fn run_one_recorded(
         oracle_success: false,
         ne_m: f64::NAN,
         spl: 0.0,
-        ndtw: 0.0,
+        ndtw: f64::NAN,
         path_length_m: 0.0,
         actions: 0,
         wall_time_s: 0.0,
@@ -327,7 +383,7 @@ async fn score(eval: &mut EvaluatorClient<Channel>, session: &str, result: &mut 
             result.oracle_success = m.oracle_success;
             result.ne_m = m.distance_to_goal_m;
             result.spl = m.spl;
-            result.ndtw = m.ndtw;
+            result.ndtw = m.ndtw.unwrap_or(f64::NAN);
             result.path_length_m = m.path_length_m;
             result.actions = m.steps;
             result.stop_called = m.stop_called;

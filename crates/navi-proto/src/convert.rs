@@ -13,10 +13,53 @@ pub enum ConversionError {
     Invalid { field: &'static str, reason: String },
 }
 
+impl ConversionError {
+    /// The request field at fault (a dotted path).
+    pub fn field(&self) -> &'static str {
+        match self {
+            ConversionError::MissingField(f)
+            | ConversionError::InvalidEnum { field: f, .. }
+            | ConversionError::Invalid { field: f, .. } => f,
+        }
+    }
+}
+
 impl From<ConversionError> for tonic::Status {
     fn from(e: ConversionError) -> Self {
-        tonic::Status::invalid_argument(e.to_string())
+        error_status(
+            tonic::Code::InvalidArgument,
+            "invalid_argument",
+            e.to_string(),
+            e.field(),
+        )
     }
+}
+
+/// The `ErrorInfo.domain` of every Navi error.
+pub const ERROR_DOMAIN: &str = "navi.v1";
+
+/// A status in the standard richer error model: `code`, `message`, and in the
+/// `grpc-status-details-bin` trailer a `google.rpc.Status` whose details are an
+/// `ErrorInfo` (`reason`, domain [`ERROR_DOMAIN`]) and, when `field` is not empty, a
+/// `BadRequest` whose one violation names it. Any gRPC client reads them with its
+/// language's status helpers.
+pub fn error_status(
+    code: tonic::Code,
+    reason: &str,
+    message: impl Into<String>,
+    field: &str,
+) -> tonic::Status {
+    use tonic_types::{ErrorDetails, StatusExt};
+    let message = message.into();
+    let mut details = ErrorDetails::with_error_info(
+        reason,
+        ERROR_DOMAIN,
+        std::collections::HashMap::<String, String>::new(),
+    );
+    if !field.is_empty() {
+        details.add_bad_request_violation(field, message.clone());
+    }
+    tonic::Status::with_error_details(code, message, details)
 }
 
 /// Unwraps an optional message field or names it in the error.
@@ -155,6 +198,7 @@ impl From<d::BodySpec> for v1::BodySpec {
             forward_step_m: b.forward_step_m,
             turn_step_deg: b.turn_step_deg,
             max_actions: b.max_actions,
+            camera_height_m: b.camera_height_m,
         }
     }
 }
@@ -179,6 +223,7 @@ impl TryFrom<v1::BodySpec> for d::BodySpec {
             forward_step_m: positive("body.forward_step_m", b.forward_step_m)?,
             turn_step_deg: positive("body.turn_step_deg", b.turn_step_deg)?,
             max_actions: b.max_actions,
+            camera_height_m: positive("body.camera_height_m", b.camera_height_m)?,
         })
     }
 }
@@ -455,6 +500,29 @@ mod tests {
             d::EncodedImage::try_from(img),
             Err(ConversionError::InvalidEnum { .. })
         ));
+        // A body that does not say its camera height is refused, not assumed.
+        let body = v1::BodySpec {
+            hfov_deg: 90.0,
+            image_width: 224,
+            image_height: 224,
+            forward_step_m: 0.25,
+            turn_step_deg: 10.0,
+            max_actions: 500,
+            camera_height_m: 0.0,
+        };
+        assert!(matches!(
+            d::BodySpec::try_from(body),
+            Err(ConversionError::Invalid {
+                field: "body.camera_height_m",
+                ..
+            })
+        ));
+        let tall = d::BodySpec::try_from(v1::BodySpec {
+            camera_height_m: 1.5,
+            ..body
+        })
+        .expect("a 1.5 m camera");
+        assert_eq!(tall.camera_height_m, 1.5);
         assert!(action_from_wire(0).is_err());
         assert!(action_from_wire(99).is_err());
         assert_eq!(action_from_wire(2), Ok(d::Action::MoveForward));

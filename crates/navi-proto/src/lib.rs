@@ -12,7 +12,9 @@ pub mod v1 {
 
 mod convert;
 
-pub use convert::{ConversionError, action_from_wire, require, verdict_from_wire};
+pub use convert::{
+    ConversionError, ERROR_DOMAIN, action_from_wire, error_status, require, verdict_from_wire,
+};
 
 /// The encoded `FileDescriptorSet` of every navi.v1 file, for gRPC reflection and for
 /// tests that inspect the contracts.

@@ -17,17 +17,17 @@ use std::str::FromStr;
 use std::time::Duration;
 
 /// Sections a `NAVI_<SECTION>_*` variable may belong to.
-pub const SECTIONS: [&str; 10] = [
+/// Each is read by one binary: the five services (`BACKBONE` by reasoning too), the
+/// VLM emulator and `navi-robot`.
+pub const SECTIONS: [&str; 8] = [
     "SIM",
     "PERCEPTION",
     "LOCALNAV",
     "PLACE",
     "REASONING",
-    "ORCHESTRATOR",
     "EMULATOR",
     "ROBOT",
     "BACKBONE",
-    "DEMO",
 ];
 
 /// Variables shared by every service.
@@ -39,6 +39,14 @@ pub const GLOBALS: [&str; 6] = [
     "NAVI_DATABASE_URL",
     "NAVI_REDIS_URL",
 ];
+
+/// Variables that Navi's client commands read (the `navi` operator's API key, the
+/// sweep worker's metrics address, the test suite's `NAVI_TEST_*`); an entry ending
+/// in `_` admits every variable it prefixes. Every binary accepts them, with the
+/// globals and the known sections, so that one shell environment, or one config
+/// file, can start any two Navi programs: a binary rejects only what no Navi program
+/// reads, and its own section's misspellings ([`Section::finish`]).
+pub const CLIENT_VARS: [&str; 3] = ["NAVI_API_KEY", "NAVI_WORKER_METRICS_LISTEN", "NAVI_TEST_"];
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum ConfigError {
@@ -114,7 +122,8 @@ impl EnvSource {
         }
     }
 
-    /// Rejects `NAVI_*` variables that are neither global nor in a known section.
+    /// Rejects `NAVI_*` variables that no Navi program reads: neither global, nor a
+    /// client's ([`CLIENT_VARS`]), nor in a known section.
     pub fn check_known(&self) -> Result<(), ConfigError> {
         self.check_known_with(&[])
     }
@@ -126,6 +135,7 @@ impl EnvSource {
         let own = |var: &str| {
             extra
                 .iter()
+                .chain(CLIENT_VARS.iter())
                 .any(|e| var == *e || (e.ends_with('_') && var.starts_with(e)))
         };
         for var in self.vars.keys() {
@@ -142,7 +152,11 @@ impl EnvSource {
                     hint: format!(
                         " (globals: {}{}; sections: NAVI_<{}>_*)",
                         GLOBALS.join(", "),
-                        extra.iter().map(|e| format!(", {e}")).collect::<String>(),
+                        extra
+                            .iter()
+                            .chain(CLIENT_VARS.iter())
+                            .map(|e| format!(", {e}"))
+                            .collect::<String>(),
                         SECTIONS.join("|")
                     ),
                 });
@@ -490,14 +504,46 @@ mod tests {
 
     #[test]
     fn a_binary_may_name_its_own_extra_variables() {
-        let s = src(&[("NAVI_API_KEY", "k"), ("NAVI_TEST_REDIS_URL", "redis://r")]);
-        assert!(s.check_known_with(&["NAVI_API_KEY", "NAVI_TEST_"]).is_ok());
-        let err = s.check_known_with(&["NAVI_TEST_"]).expect_err("api key");
-        assert!(err.to_string().contains("NAVI_API_KEY"), "{err}");
-        let err = src(&[("NAVI_API_KEYS", "k")])
-            .check_known_with(&["NAVI_API_KEY"])
+        let s = src(&[("NAVI_WIDGET", "k"), ("NAVI_GADGET_COLOUR", "red")]);
+        assert!(s.check_known_with(&["NAVI_WIDGET", "NAVI_GADGET_"]).is_ok());
+        let err = s.check_known_with(&["NAVI_GADGET_"]).expect_err("widget");
+        assert!(err.to_string().contains("NAVI_WIDGET"), "{err}");
+        let err = src(&[("NAVI_WIDGETS", "k")])
+            .check_known_with(&["NAVI_WIDGET"])
             .expect_err("a near miss is not the variable");
+        assert!(err.to_string().contains("NAVI_WIDGETS"), "{err}");
+    }
+
+    /// One shell (or one config file) that starts two Navi programs: each accepts
+    /// the other's section and the client commands' variables, and still rejects a
+    /// variable no Navi program reads, and a misspelling in its own section.
+    #[test]
+    fn one_environment_serves_every_binary() {
+        let shared = src(&[
+            ("NAVI_SIM_SEED", "7"),
+            ("NAVI_PLACE_WORKERS", "2"),
+            ("NAVI_EMULATOR_SEED", "7"),
+            ("NAVI_ROBOT_ID", "r1"),
+            ("NAVI_API_KEY", "k"),
+            ("NAVI_WORKER_METRICS_LISTEN", "127.0.0.1:0"),
+            ("NAVI_TEST_REDIS_URL", "redis://r"),
+        ]);
+        assert!(shared.check_known().is_ok());
+        let place = shared.section("PLACE");
+        let _ = place.get::<u32>("WORKERS", 1);
+        assert!(place.finish().is_ok(), "place ignores the other sections");
+        let err = src(&[("NAVI_API_KEYS", "k")])
+            .check_known()
+            .expect_err("no program reads it");
         assert!(err.to_string().contains("NAVI_API_KEYS"), "{err}");
+        let typo = src(&[("NAVI_SIM_SEED", "7"), ("NAVI_PLACE_WORKRES", "2")]);
+        assert!(typo.check_known().is_ok());
+        let place = typo.section("PLACE");
+        let _ = place.get::<u32>("WORKERS", 1);
+        let err = place.finish().expect_err("own misspelling");
+        assert!(err.to_string().contains("NAVI_PLACE_WORKRES"), "{err}");
+        // A deployment still gives each container only its own variables.
+        assert!(shared.check_scope(&["PLACE"]).is_err());
     }
 
     #[test]

@@ -441,7 +441,7 @@ where
         .bind(m.oracle_success)
         .bind(ne_to_db(m.ne_m))
         .bind(m.spl)
-        .bind(m.ndtw)
+        .bind(ne_to_db(m.ndtw))
         .bind(m.path_length_m)
         .bind(i64::from(m.actions))
         .bind(m.wall_time_s)
@@ -844,7 +844,7 @@ where
                         oracle_success: r.flag("oracle_success")?,
                         ne_m: r.opt_float("ne_m")?.unwrap_or(f64::NAN),
                         spl: r.float("spl")?,
-                        ndtw: r.float("ndtw")?,
+                        ndtw: r.opt_float("ndtw")?.unwrap_or(f64::NAN),
                         path_length_m: r.float("path_length_m")?,
                         actions: r.num("actions")?,
                         wall_time_s: r.float("wall_time_s")?,

@@ -262,7 +262,8 @@ pub struct RowCounts {
     pub timings: u64,
 }
 
-/// A finished episode as the runner scored it. `ne_m` may be NaN (not measured).
+/// A finished episode as the runner scored it. `ne_m` and `ndtw` may be NaN (not
+/// measured; NULL in the database).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeMetrics {
     pub success: bool,
@@ -288,7 +289,7 @@ impl EpisodeMetrics {
             oracle_success: false,
             ne_m: f64::NAN,
             spl: 0.0,
-            ndtw: 0.0,
+            ndtw: f64::NAN,
             path_length_m: 0.0,
             actions: 0,
             wall_time_s: 0.0,

@@ -259,7 +259,8 @@ pub(crate) fn metrics(
     }
     for (what, v) in [
         ("spl", m.spl),
-        ("ndtw", m.ndtw),
+        // NaN is "not computed" (stored as NULL); an infinity is a bug.
+        ("ndtw", if m.ndtw.is_nan() { 0.0 } else { m.ndtw }),
         ("path_length_m", m.path_length_m),
         ("wall_time_s", m.wall_time_s),
         ("cost_usd", m.cost_usd),

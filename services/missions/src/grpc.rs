@@ -242,6 +242,7 @@ impl v1::missions_server::Missions for MissionsService {
                         image_height: f["image_height"].as_u64().unwrap_or(0) as u32,
                         forward_step_m: f["forward_step_m"].as_f64().unwrap_or(0.0),
                         turn_step_deg: f["turn_step_deg"].as_f64().unwrap_or(0.0),
+                        camera_height_m: f["camera_height_m"].as_f64().unwrap_or(0.0),
                     }),
                     active_mission_id: r
                         .active_mission_id

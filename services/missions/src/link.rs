@@ -248,6 +248,9 @@ fn factsheet_spec(f: &v1::Factsheet, limits: &ImageLimits) -> Result<BodySpec, S
     if !(f.turn_step_deg > 0.0 && f.turn_step_deg <= 90.0) {
         return bad("turn_step_deg must be within (0, 90]");
     }
+    if !(f.camera_height_m > 0.0 && f.camera_height_m <= 3.0) {
+        return bad("camera_height_m must be within (0, 3]");
+    }
     Ok(BodySpec {
         hfov_deg: f.hfov_deg,
         image_width: f.image_width,
@@ -256,6 +259,7 @@ fn factsheet_spec(f: &v1::Factsheet, limits: &ImageLimits) -> Result<BodySpec, S
         turn_step_deg: f.turn_step_deg,
         // The mission's own budget replaces it.
         max_actions: 0,
+        camera_height_m: f.camera_height_m,
     })
 }
 
@@ -363,6 +367,7 @@ impl v1::robot_link_server::RobotLink for LinkService {
         let fs_json = serde_json::json!({
             "hfov_deg": f.hfov_deg, "image_width": f.image_width, "image_height": f.image_height,
             "forward_step_m": f.forward_step_m, "turn_step_deg": f.turn_step_deg,
+            "camera_height_m": f.camera_height_m,
         });
         hub.store
             .set_factsheet(robot_id, &fs_json)

@@ -127,6 +127,7 @@ pub async fn run_robot(
         image_height: first.height,
         forward_step_m: body.forward_step_m,
         turn_step_deg: body.turn_step_deg,
+        camera_height_m: body.camera_height_m,
     };
     let mut frame = jpeg_frame(&first)?;
     let mut last_executed = 0u64;

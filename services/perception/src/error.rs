@@ -1,8 +1,7 @@
 //! The one error type of the perception service, and its mapping to gRPC statuses.
 
-use navi_proto::v1::ErrorDetail;
+use navi_service::error::status_at;
 use navi_service::{ErrorCode, status};
-use prost::Message;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PerceptionError {
@@ -60,16 +59,7 @@ impl PerceptionError {
 
     pub fn to_status(&self) -> tonic::Status {
         let with_field = |code: ErrorCode, detail_code: &str, field: &str| {
-            let detail = ErrorDetail {
-                code: detail_code.into(),
-                message: self.to_string(),
-                field: field.to_string(),
-            };
-            tonic::Status::with_details(
-                code.grpc(),
-                self.to_string(),
-                detail.encode_to_vec().into(),
-            )
+            status_at(code, detail_code, self.to_string(), field)
         };
         match self {
             // Oversized input is still the caller's fault: InvalidArgument, with a

@@ -1,8 +1,7 @@
 //! The one error type of the place service, and its mapping to gRPC statuses.
 
-use navi_proto::v1::ErrorDetail;
+use navi_service::error::status_at;
 use navi_service::{ErrorCode, status};
-use prost::Message;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlaceError {
@@ -57,16 +56,7 @@ impl PlaceError {
                 } else {
                     "invalid_argument"
                 };
-                let detail = ErrorDetail {
-                    code: code.into(),
-                    message: self.to_string(),
-                    field: field.clone(),
-                };
-                tonic::Status::with_details(
-                    tonic::Code::InvalidArgument,
-                    self.to_string(),
-                    detail.encode_to_vec().into(),
-                )
+                status_at(ErrorCode::InvalidArgument, code, self.to_string(), field)
             }
             PlaceError::Image(_) => status(
                 ErrorCode::InvalidArgument,

@@ -40,6 +40,8 @@ pub struct SimConfig {
     pub width: u32,
     pub height: u32,
     pub hfov_deg: f32,
+    /// Camera height above the floor, metres (BodySpec says it to the agent).
+    pub camera_height_m: f32,
     pub sensor_noise_std: f32,
     /// Slide along obstacles (Habitat's default) or stop at contact (a robot).
     pub sliding: bool,
@@ -54,6 +56,9 @@ pub struct SimConfig {
     pub frame_encoding: FrameEncoding,
     /// Worlds kept built in memory.
     pub world_cache: usize,
+    /// Most episodes one `ListEpisodes` page holds (a smaller page size asked for
+    /// wins); the rest come with `next_page_token`.
+    pub max_page_size: usize,
 }
 
 impl Default for SimConfig {
@@ -72,6 +77,7 @@ impl Default for SimConfig {
             width: 224,
             height: 224,
             hfov_deg: 90.0,
+            camera_height_m: 1.25,
             sensor_noise_std: 0.0,
             sliding: true,
             plain_surfaces: false,
@@ -80,6 +86,7 @@ impl Default for SimConfig {
             success_radius_m: 3.0,
             frame_encoding: FrameEncoding::Raw,
             world_cache: 16,
+            max_page_size: 1000,
         }
     }
 }
@@ -133,6 +140,7 @@ impl SimConfig {
             width: s.bounded("WIDTH", d.width, 16, 2048)?,
             height: s.bounded("HEIGHT", d.height, 16, 2048)?,
             hfov_deg: s.bounded("HFOV_DEG", d.hfov_deg, 10.0, 170.0)?,
+            camera_height_m: s.bounded("CAMERA_HEIGHT_M", d.camera_height_m, 0.2, 3.0)?,
             sensor_noise_std: s.bounded("SENSOR_NOISE_STD", d.sensor_noise_std, 0.0, 64.0)?,
             sliding: s.get("SLIDING", d.sliding)?,
             plain_surfaces: s.get("PLAIN_SURFACES", d.plain_surfaces)?,
@@ -150,6 +158,7 @@ impl SimConfig {
             )?,
             success_radius_m: s.bounded("SUCCESS_RADIUS_M", d.success_radius_m, 0.1, 50.0)?,
             frame_encoding,
+            max_page_size: s.bounded("MAX_PAGE_SIZE", d.max_page_size, 1, 1000)?,
             world_cache: s.bounded("WORLD_CACHE", d.world_cache, 1, 1024)?,
         };
         s.finish()?;
@@ -175,7 +184,7 @@ impl SimConfig {
             width: self.width as usize,
             height: self.height as usize,
             hfov_deg: self.hfov_deg,
-            camera_height_m: 1.25,
+            camera_height_m: self.camera_height_m,
             noise_std: (self.sensor_noise_std > 0.0).then_some(self.sensor_noise_std),
             noise_seed: self.seed,
         }

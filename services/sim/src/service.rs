@@ -69,7 +69,11 @@ fn session_status(e: SessionError) -> Status {
             (ErrorCode::Internal, "internal")
         }
     };
-    status(code, detail, e.to_string())
+    let field = match &e {
+        SessionError::UnknownSession(_) => "session_id",
+        _ => "",
+    };
+    navi_service::error::status_at(code, detail, e.to_string(), field)
 }
 
 fn internal(e: impl std::fmt::Display) -> Status {
@@ -126,10 +130,15 @@ impl SimService {
             let mut known: Vec<String> =
                 vec!["train".into(), "val_seen".into(), "val_unseen".into()];
             known.extend(self.cfg.datasets.iter().map(|(n, _)| n.clone()));
-            return Err(status(
+            return Err(navi_service::error::status_at(
                 ErrorCode::NotFound,
                 "unknown_split",
-                format!("unknown split {name:?}; known: {}", known.join(", ")),
+                format!(
+                    "unknown split {:?}; known: {}",
+                    navi_service::error::echo(name),
+                    known.join(", ")
+                ),
+                "split",
             ));
         }
         let cell = {
@@ -215,6 +224,7 @@ impl SimService {
             forward_step_m: f64::from(self.cfg.forward_step_m),
             turn_step_deg: f64::from(self.cfg.turn_step_deg),
             max_actions: self.cfg.max_actions,
+            camera_height_m: f64::from(self.cfg.camera_height_m),
         }
     }
 
@@ -280,8 +290,6 @@ pub fn encode_png(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, png::E
     Ok(out)
 }
 
-const MAX_PAGE: usize = 1000;
-
 /// A shared handle on the simulator service: what the gRPC servers hold.
 #[derive(Clone)]
 pub struct Sim(pub Arc<SimService>);
@@ -305,17 +313,22 @@ impl Environment for Sim {
             0
         } else {
             req.page_token.parse().map_err(|_| {
-                status(
+                navi_service::error::status_at(
                     ErrorCode::InvalidArgument,
                     "bad_page_token",
-                    format!("invalid page_token {:?}", req.page_token),
+                    format!(
+                        "invalid page_token {:?}",
+                        navi_service::error::echo(&req.page_token)
+                    ),
+                    "page_token",
                 )
             })?
         };
         let size = match req.page_size as usize {
             0 => 100,
-            n => n.min(MAX_PAGE),
-        };
+            n => n,
+        }
+        .min(self.cfg.max_page_size);
         let all = &split.file.episodes;
         let end = (start + size).min(all.len());
         let episodes = all
@@ -345,10 +358,15 @@ impl Environment for Sim {
         let req = req.into_inner();
         let split = self.split(&req.split).await?;
         let episode = split.episode(&req.episode_id).ok_or_else(|| {
-            status(
+            navi_service::error::status_at(
                 ErrorCode::NotFound,
                 "unknown_episode",
-                format!("split {} has no episode {:?}", split.name, req.episode_id),
+                format!(
+                    "split {} has no episode {:?}",
+                    split.name,
+                    navi_service::error::echo(&req.episode_id)
+                ),
+                "episode_id",
             )
         })?;
         let world = self.world(&episode.episode.scene_id).await?;
@@ -468,8 +486,8 @@ impl Evaluator for Sim {
             oracle_success: m.oracle_success,
             spl: f64::from(m.spl),
             path_length_m: f64::from(m.path_length_m),
-            ndtw: f64::from(m.ndtw),
-            sdtw: f64::from(m.sdtw),
+            ndtw: Some(f64::from(m.ndtw)),
+            sdtw: Some(f64::from(m.sdtw)),
             steps: m.steps as u32,
             geodesic_start_to_goal_m: f64::from(m.start_goal_geodesic_m),
             success_radius_m: f64::from(radius),

@@ -58,6 +58,10 @@ async fn observations_are_rgb_and_counters_and_change_with_motion() {
         (224, 224, 90.0)
     );
     assert_eq!(body.max_actions, 500);
+    assert_eq!(
+        body.camera_height_m, 1.25,
+        "the renderer's camera, said to the agent"
+    );
     let obs = r.observation.expect("observation");
     let rgb = obs.rgb.expect("rgb");
     assert_eq!(rgb.encoding, ImageEncoding::RawRgb8 as i32);

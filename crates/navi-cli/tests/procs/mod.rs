@@ -40,7 +40,7 @@ pub fn command(name: &str) -> Command {
     c
 }
 
-async fn wait_healthy(name: &str, port: u16) {
+pub async fn wait_healthy(name: &str, port: u16) {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         let ok = async {

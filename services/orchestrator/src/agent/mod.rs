@@ -133,8 +133,10 @@ pub struct AgentConfig {
     pub graph: bool,
     /// Steps a motion segment may take.
     pub segment_max_steps: u32,
-    /// Where the target point sits in the chosen view, as a fraction of the height
-    /// (0.62 of a 90-degree image is a floor point about 5 m ahead at 1.25 m height).
+    /// Where the target point sits in the chosen view, as a fraction of the height,
+    /// for the reference camera (1.25 m above the floor, 90 degree vertical field):
+    /// 0.62 is the floor about 5.2 m ahead. Another body aims at the row where its
+    /// own camera (BodySpec's height and field of view) sees that floor distance.
     pub target_row_fraction: f32,
     /// Upper bound on select-move-verify cycles.
     pub max_cycles: u32,

@@ -124,6 +124,19 @@ pub(super) struct Segment {
     pub(super) how: String,
 }
 
+/// The row fraction at which `spec`'s camera sees the floor point that
+/// `reference_row` marks for the reference camera (1.25 m high, 90 degree vertical
+/// field of view), kept inside the lower part of the image.
+pub(super) fn target_row(spec: &navi_domain::BodySpec, reference_row: f32) -> f32 {
+    const REFERENCE_HEIGHT_M: f64 = 1.25;
+    let below = (f64::from(reference_row) - 0.5) * 2.0;
+    if below <= 0.0 {
+        return reference_row;
+    }
+    let distance_m = REFERENCE_HEIGHT_M / below;
+    spec.floor_row_fraction(distance_m).clamp(0.5, 0.98) as f32
+}
+
 /// One motion segment through local navigation toward `point` of the current view
 /// (inside the frame; otherwise straight ahead at the configured row).
 #[tracing::instrument(name = "segment", skip_all)]
@@ -144,7 +157,7 @@ pub(super) async fn execute_local(
         })
         .unwrap_or(v1::Point2 {
             x_px: frame.width as f32 / 2.0,
-            y_px: frame.height as f32 * cfg.target_row_fraction,
+            y_px: frame.height as f32 * target_row(&spec, cfg.target_row_fraction),
         });
     let start = v1::SegmentStart {
         target_view: Some(frame.clone()),
@@ -330,6 +343,33 @@ pub(super) fn rotation_steps(actions: &[Action]) -> i32 {
 mod tests {
     use super::*;
 
+    /// The default aim is the same floor distance for every body: the reference
+    /// body keeps its row exactly, a taller camera aims lower in the image.
+    #[test]
+    fn the_target_row_follows_the_camera_height() {
+        let body = navi_domain::BodySpec {
+            hfov_deg: 90.0,
+            image_width: 224,
+            image_height: 224,
+            forward_step_m: 0.25,
+            turn_step_deg: 10.0,
+            max_actions: 500,
+            camera_height_m: 1.25,
+        };
+        assert_eq!(target_row(&body, 0.62), 0.62);
+        let tall = navi_domain::BodySpec {
+            camera_height_m: 1.5,
+            ..body
+        };
+        assert!((target_row(&tall, 0.62) - 0.644).abs() < 1e-6);
+        let low = navi_domain::BodySpec {
+            camera_height_m: 0.3,
+            ..body
+        };
+        assert!(target_row(&low, 0.62) < 0.6);
+        assert_eq!(target_row(&body, 0.4), 0.4, "above the horizon: as given");
+    }
+
     /// Records actions; shows a blank frame. Enough to check the turning arithmetic.
     struct Recorder {
         actions: Vec<Action>,
@@ -347,6 +387,7 @@ mod tests {
                 forward_step_m: 0.25,
                 turn_step_deg: 15.0,
                 max_actions: self.budget,
+                camera_height_m: 1.25,
             }
         }
         fn instruction(&self) -> &str {

@@ -43,6 +43,7 @@ impl Body for Corridor {
             forward_step_m: 0.25,
             turn_step_deg: 10.0,
             max_actions: self.budget,
+            camera_height_m: 1.25,
         }
     }
     fn instruction(&self) -> &str {

@@ -99,10 +99,11 @@ fn model_style(s: &str) -> Result<(String, StyleSpec), String> {
 }
 
 /// Settings come from clap (`env = "NAVI_EMULATOR_*"`); any other `NAVI_EMULATOR_*`
-/// variable, or one of another service's section, would be silently ignored: refuse
-/// them as every service does.
+/// variable, or one no Navi program reads, would be silently ignored: refuse them as
+/// every service does. Other services' sections are theirs (one shell may start
+/// several services).
 fn check_env(src: &navi_service::EnvSource) -> anyhow::Result<()> {
-    src.check_scope(&["EMULATOR"])?;
+    src.check_known()?;
     let section = src.section("EMULATOR");
     for arg in Args::command().get_arguments() {
         if let Some(key) = arg
