@@ -8,12 +8,17 @@
 #   bash tools/dev.sh test    setup, then fmt, clippy and the whole test suite
 #   bash tools/dev.sh onnxruntime   only the ONNX Runtime library into .navi/ (the
 #                             container build uses this, see deploy/docker/Dockerfile)
+#   bash tools/dev.sh adapters  the Python adapter kit and MiniWorld into .navi/py (a
+#                             virtual environment; `test` does this too)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 ORT_VERSION="1.32.0"
 ORT_DIR="$ROOT/.navi/onnxruntime"
-APT_PACKAGES=(libopencv-dev clang libclang-dev pkg-config python3-pip curl ca-certificates)
+# python3-venv and the Mesa GL/EGL libraries: the Python adapter kit and MiniWorld's
+# headless software rendering (adapters/python).
+APT_PACKAGES=(libopencv-dev clang libclang-dev pkg-config python3-pip python3-venv curl ca-certificates
+  libegl1 libgl1 libgl1-mesa-dri libglu1-mesa)
 
 log() { printf '[navi] %s\n' "$*" >&2; }
 
@@ -63,6 +68,28 @@ setup_openapi_validator() {
     || python3 -m pip install -q "openapi-spec-validator==$OPENAPI_VALIDATOR_VERSION"
 }
 
+# The adapter kit (adapters/python) with MiniWorld and pytest, in its own virtual
+# environment so that nothing lands in the system Python.
+PY_DIR="$ROOT/.navi/py"
+setup_adapters() {
+  if [ -x "$PY_DIR/bin/python" ] && "$PY_DIR/bin/python" -c "import navi_adapter, miniworld, pytest" 2>/dev/null; then
+    return
+  fi
+  log "installing the Python adapter kit and MiniWorld into $PY_DIR"
+  python3 -m venv "$PY_DIR"
+  "$PY_DIR/bin/python" -m pip install -q -e "$ROOT/adapters/python[miniworld,test]"
+}
+
+# The kit's tests (against the debug builds of navi and navi-sim), then the MiniWorld
+# adapter's smoke run: `navi run` on one of its episodes.
+test_adapters() {
+  local target="${CARGO_TARGET_DIR:-$ROOT/target}"
+  NAVI_BIN="$target/debug/navi" NAVI_SIM_BIN="$target/debug/navi-sim" \
+    "$PY_DIR/bin/python" -m pytest -q "$ROOT/adapters/python"
+  PYTHON="$PY_DIR/bin/python" NAVI_BIN="$target/debug/navi" LIMIT=1 \
+    bash "$ROOT/adapters/python/smoke.sh"
+}
+
 pg_up() { (exec 3<>/dev/tcp/127.0.0.1/5432) 2>/dev/null; }
 redis_up() { (exec 3<>/dev/tcp/127.0.0.1/6379) 2>/dev/null; }
 
@@ -110,6 +137,7 @@ setup() {
   setup_openapi_validator
   setup_postgres
   setup_redis
+  setup_adapters
   export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$ORT_DIR/libonnxruntime.so}"
 }
 
@@ -132,6 +160,10 @@ case "$cmd" in
   onnxruntime)
     setup_ort
     ;;
+  adapters)
+    setup_apt
+    setup_adapters
+    ;;
   demo)
     setup
     cd "$ROOT"
@@ -146,9 +178,10 @@ case "$cmd" in
     phase clippy cargo clippy --workspace --all-targets -q -- -D warnings
     phase build cargo test --workspace --no-run -q
     phase tests cargo test --workspace
+    phase adapters test_adapters
     log "phases: ${PHASES[*]} (total $((SECONDS - T0)) s)"
     ;;
   *)
-    sed -n '2,12p' "$0"
+    sed -n '2,14p' "$0"
     ;;
 esac
