@@ -52,6 +52,31 @@ def test_render_is_224_rgb_and_changes_with_the_view():
     assert a.std() > 5 and np.abs(a.astype(int) - b.astype(int)).mean() > 5
 
 
+def test_a_view_is_the_same_while_other_scenes_are_built_beside_it():
+    """Sessions in different scenes share one GL thread and one static display list:
+    a render must never draw the geometry of a scene another session is building."""
+    import threading
+
+    a = scene_for("miniworld/fourrooms/1")
+    cx, cz = a.spec.rooms[0].center
+    want = render_at(a, cx, cz, 0.3).copy()
+    got = []
+
+    def renders():
+        for _ in range(40):
+            got.append(render_at(a, cx, cz, 0.3))
+
+    def builds():
+        for sid in ("miniworld/hallway/3", "miniworld/threerooms/4", "miniworld/fourrooms/5", "miniworld/hallway/6"):
+            scene_for(sid)
+
+    t1, t2 = threading.Thread(target=renders), threading.Thread(target=builds)
+    t1.start(), t2.start()
+    t1.join(), t2.join()
+    bad = [i for i, g in enumerate(got) if not np.array_equal(g, want)]
+    assert not bad, f"renders {bad} of 40 differ from the scene's own view"
+
+
 def test_a_wall_stops_the_body_without_sliding():
     s = scene_for("miniworld/fourrooms/1")
     room = s.spec.rooms[0]

@@ -267,14 +267,23 @@ class _SceneCache:
             if s is not None:
                 cls._scenes.move_to_end(scene_id)
                 return s
-        s = _GL.run(_build_scene, scene_id)
-        _SceneCache.current = scene_id
+        s = _GL.run(_build_current, scene_id)
         with cls._lock:
             cls._scenes[scene_id] = s
             while len(cls._scenes) > SCENE_CACHE:
                 _, old = cls._scenes.popitem(last=False)
                 _GL.run(_close_env, old.env)
         return s
+
+
+def _build_current(scene_id: str) -> Scene:
+    """On the GL thread: build the scene, whose static display list is now the
+    compiled one. ``current`` must change here, in the same GL job: set after the job
+    returned, a render of another scene queued in between would draw this scene's
+    geometry."""
+    s = _build_scene(scene_id)
+    _SceneCache.current = scene_id
+    return s
 
 
 def _close_env(env) -> None:
