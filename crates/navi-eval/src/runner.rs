@@ -475,4 +475,29 @@ mod tests {
         assert!(s.sr_ci.lo < 0.5 && s.sr_ci.hi > 0.5);
         assert!(s.failures.contains(&(crate::stats::Failure::Error, 1)));
     }
+
+    /// nDTW an environment did not compute (no reference path) is left out of the
+    /// mean, not read as 0, and a run where nothing computed it reports null.
+    #[test]
+    fn ndtw_not_computed_is_neither_zero_nor_in_the_mean() {
+        let mut rs = vec![
+            result("0", true, None),
+            result("1", false, None),
+            result("2", false, Some("place: unavailable")),
+        ];
+        rs[1].ndtw = f64::NAN;
+        for r in &mut rs {
+            r.settle();
+        }
+        let s = summarise(&rs);
+        // episode 0 (0.5) and the errored episode 2 (a failure: 0); episode 1 left out
+        assert!((s.ndtw - 0.25).abs() < 1e-12, "{}", s.ndtw);
+        for r in &mut rs {
+            r.ndtw = f64::NAN;
+        }
+        let none = summarise(&rs);
+        assert!(none.ndtw.is_nan());
+        let json = serde_json::to_value(&none).expect("json");
+        assert!(json["ndtw"].is_null(), "{json}");
+    }
 }

@@ -83,6 +83,7 @@ conformance!(
     heartbeats_extend_the_lease,
     attempts_are_bounded_and_give_ups_leave_one_result,
     completing_twice_leaves_one_result,
+    ndtw_not_computed_is_stored_as_not_computed,
     cycles_round_trip_for_resume_and_in_full,
     a_failing_write_leaves_nothing_of_the_cycle,
     results_trajectories_and_stats_are_read_back,
@@ -478,6 +479,23 @@ fn metrics(ne_m: f64) -> EpisodeMetrics {
         outcome: serde_json::json!({ "cycles": 3 }),
         error: None,
     }
+}
+
+/// An environment without reference paths computes no nDTW: the store keeps it as
+/// not computed (NULL), and reads it back as NaN, never as 0.
+async fn ndtw_not_computed_is_stored_as_not_computed(url: &str) {
+    let store = open(url).await.expect("open");
+    let (id, c) = one_claim(&store, 1).await;
+    let mut m = metrics(2.0);
+    m.ndtw = f64::NAN;
+    assert_eq!(
+        store.complete(&c.lease, &m, None).await.expect("complete"),
+        Completion::Recorded
+    );
+    let r = store.results(id, 0, 10).await.expect("results");
+    assert_eq!(r.len(), 1);
+    assert!(r[0].metrics.ndtw.is_nan(), "{}", r[0].metrics.ndtw);
+    assert_eq!(r[0].metrics.ne_m, 2.0);
 }
 
 async fn completing_twice_leaves_one_result(url: &str) {
