@@ -21,14 +21,13 @@ pub use convert::{
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("navi_v1_descriptor");
 
 /// Fully qualified names of every service in the contracts.
-pub const SERVICES: [&str; 10] = [
+pub const SERVICES: [&str; 9] = [
     "navi.v1.Environment",
     "navi.v1.Evaluator",
     "navi.v1.Perception",
     "navi.v1.LocalNav",
     "navi.v1.Place",
     "navi.v1.Reasoning",
-    "navi.v1.Orchestrator",
     "navi.v1.Missions",
     "navi.v1.RobotLink",
     "grpc.health.v1.Health",
