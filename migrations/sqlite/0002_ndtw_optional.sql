@@ -1,9 +1,11 @@
 -- no-transaction
 -- nDTW needs a reference path; an outside environment without one reports none, and
 -- NULL is "not computed" (0 would claim a path far from the reference). SQLite
--- cannot drop a NOT NULL constraint in place: the table is rebuilt, with foreign
--- keys off for the copy (a pragma that is a no-op inside a transaction, hence the
--- directive above) and checked before the commit.
+-- cannot drop a NOT NULL constraint in place: the table is rebuilt (SQLite's
+-- documented procedure) with foreign keys off for the copy, a pragma that is a no-op
+-- inside a transaction, hence the directive above. Dropping the old table must not
+-- cascade to evaluator_trajectories, whose references then resolve to the new one
+-- (crates/navi-store/tests/sqlite_upgrade.rs).
 PRAGMA foreign_keys = OFF;
 BEGIN;
 CREATE TABLE results_new (
@@ -29,7 +31,6 @@ INSERT INTO results_new SELECT job_id, attempt, worker, success, oracle_success,
     completed_at FROM results;
 DROP TABLE results;
 ALTER TABLE results_new RENAME TO results;
-PRAGMA foreign_key_check;
 UPDATE navi_schema_component SET version = 2 WHERE component = 'store';
 COMMIT;
 PRAGMA foreign_keys = ON;
