@@ -413,7 +413,7 @@ impl Registry {
             .get(name)
             .cloned()
             .ok_or_else(|| ReasoningError::UnknownBackbone {
-                name: name.to_string(),
+                name: navi_service::error::echo(name).into_owned(),
                 known: self
                     .backbones
                     .keys()

@@ -118,6 +118,21 @@ async fn rules_backbone_and_request_validation() {
         .expect_err("unknown backbone");
     assert_eq!(unknown.code(), tonic::Code::NotFound);
     assert!(unknown.message().contains("gpt-9") && unknown.message().contains("navi-rules"));
+    // A 100 KB backbone name is echoed cut short (issue 18, defect 10).
+    let long = svc
+        .client
+        .decompose(v1::DecomposeRequest {
+            backbone: "b".repeat(100_000),
+            instruction: INSTRUCTION.into(),
+        })
+        .await
+        .expect_err("unknown long backbone");
+    assert_eq!(long.code(), tonic::Code::NotFound);
+    assert!(
+        long.message().len() < 1024,
+        "{} bytes",
+        long.message().len()
+    );
 
     let mut five = scan(1);
     five.views.pop();

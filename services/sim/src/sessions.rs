@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
+    /// The client's id, cut to `navi_service::error::ECHO_CHARS` characters: an error
+    /// message must stay far under the client's header limit.
     #[error("session {0} is not open (closed, reclaimed after idling, or never existed)")]
     UnknownSession(String),
     #[error("session {0}: the episode is over; reset a new session")]
@@ -295,14 +297,14 @@ impl SessionStore {
         let map = self.sessions.lock().map_err(|_| SessionError::Poisoned)?;
         map.get(id)
             .cloned()
-            .ok_or_else(|| SessionError::UnknownSession(id.to_string()))
+            .ok_or_else(|| SessionError::UnknownSession(navi_service::error::echo(id).into_owned()))
     }
 
     pub fn remove(&self, id: &str) -> Result<(), SessionError> {
         let mut map = self.sessions.lock().map_err(|_| SessionError::Poisoned)?;
         map.remove(id)
             .map(|_| ())
-            .ok_or_else(|| SessionError::UnknownSession(id.to_string()))
+            .ok_or_else(|| SessionError::UnknownSession(navi_service::error::echo(id).into_owned()))
     }
 
     pub fn len(&self) -> usize {

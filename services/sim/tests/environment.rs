@@ -195,6 +195,17 @@ async fn bad_input_gets_clear_errors() {
         (e.code(), detail(&e).as_str()),
         (tonic::Code::NotFound, "unknown_session")
     );
+    // A 100 KB id is echoed cut short: the status stays under the client's 16 KB
+    // header limit and still says what was wrong (issue 18, defect 10).
+    let long = "s".repeat(100_000);
+    let e = step(&mut sim, &long, Action::Stop)
+        .await
+        .expect_err("unknown long");
+    assert_eq!(
+        (e.code(), detail(&e).as_str()),
+        (tonic::Code::NotFound, "unknown_session")
+    );
+    assert!(e.message().len() < 1024, "{} bytes", e.message().len());
     let r = reset(&mut sim, "val_unseen", "1").await.expect("reset");
     let e = sim
         .env
