@@ -65,8 +65,12 @@ def _rpc(method):
         except Exception as e:  # noqa: BLE001 - every other failure is internal
             if isinstance(e, grpc.RpcError) or type(e).__name__ == "_AbortError":
                 raise
+            # The details (paths, library messages) go to the adapter's log, not to
+            # the client: the status names the call and the exception's type only.
             log.exception("%s failed", method.__name__)
-            context.abort_with_status(errors.internal(f"{type(e).__name__}: {e}").to_status())
+            context.abort_with_status(
+                errors.internal(f"{method.__name__} failed ({type(e).__name__}); the adapter's log has the details").to_status()
+            )
 
     return wrapper
 

@@ -82,6 +82,29 @@ def test_kit_server_error_model():
         running.stop(grace=None)
 
 
+class BrokenWorld(FakeWorld):
+    """A world whose step fails with a message that must not reach clients."""
+
+    def step(self, action):
+        raise RuntimeError("/home/lab/secret/scene.glb: GL_OUT_OF_MEMORY")
+
+
+def test_a_failing_world_is_internal_without_its_details():
+    running = start(BrokenWorld, "127.0.0.1:0")
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{running.port}") as ch:
+            env = env_grpc.EnvironmentStub(ch)
+            r = env.Reset(env_pb2.ResetRequest(split="fake", episode_id="1"), timeout=30)
+            with pytest.raises(grpc.RpcError) as e:
+                env.Step(env_pb2.StepRequest(session_id=r.session_id, action=common_pb2.ACTION_MOVE_FORWARD), timeout=30)
+    finally:
+        running.stop(grace=None)
+    code, reason, domain, _ = read_error(e.value)
+    assert (code, reason, domain) == (grpc.StatusCode.INTERNAL, "internal", "navi.v1")
+    assert "secret" not in e.value.details() and "GL_OUT" not in e.value.details(), e.value.details()
+    assert "Step" in e.value.details() and "RuntimeError" in e.value.details()
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
