@@ -156,13 +156,20 @@ class OccupancyGrid:
     #: How much :meth:`geodesic_fast` may read above the true distance (relative).
     FAST_OVERESTIMATE = 0.03
 
+    def _straight(self, ax: float, az: float, bx: float, bz: float) -> Optional[float]:
+        """The distance a -> b when the straight line between them is walkable."""
+        if self.is_free(ax, az) and self.line_free(ax, az, bx, bz):
+            return math.hypot(bx - ax, bz - az)
+        return None
+
     def geodesic_fast(self, a: Sequence[float], b: Sequence[float]) -> float:
         """The field's estimate of the walkable distance a -> b (3-vectors; y
         ignored): exact along a free straight line, else at most
         :attr:`FAST_OVERESTIMATE` high."""
         ax, az, bx, bz = float(a[0]), float(a[2]), float(b[0]), float(b[2])
-        if self.is_free(ax, az) and self.line_free(ax, az, bx, bz):
-            return math.hypot(bx - ax, bz - az)
+        straight = self._straight(ax, az, bx, bz)
+        if straight is not None:
+            return straight
         f = self.field_to(bx, bz)
         if f is None:
             return math.inf
@@ -185,8 +192,9 @@ class OccupancyGrid:
         """Shortest walkable distance a -> b: the length of :meth:`path` (the field's
         path pulled taut), ``inf`` when unreachable."""
         ax, az, bx, bz = float(a[0]), float(a[2]), float(b[0]), float(b[2])
-        if self.is_free(ax, az) and self.line_free(ax, az, bx, bz):
-            return math.hypot(bx - ax, bz - az)
+        straight = self._straight(ax, az, bx, bz)
+        if straight is not None:
+            return straight
         p = self.path(a, b)
         if p is None:
             return math.inf

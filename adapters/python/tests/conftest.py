@@ -21,6 +21,25 @@ from navi_adapter.world import Action, BodySpec, Pose, World  # noqa: E402
 
 CELL = 0.05
 
+REPO = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
+
+
+def repo_binary(name: str, variable: str) -> str:
+    """A Navi binary a test starts: the one ``variable`` names (``tools/dev.sh test``
+    sets it; a named binary that does not exist is an error), else the repository's
+    release or debug build; the test is skipped when there is none."""
+    named = os.environ.get(variable)
+    if named:
+        if not os.path.exists(named):
+            raise RuntimeError(f"{variable}={named} does not exist")
+        return named
+    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target"))
+    for profile in ("release", "debug"):
+        path = os.path.join(target, profile, name)
+        if os.path.exists(path):
+            return path
+    pytest.skip(f"no {name} build found (cargo build, or set {variable})")
+
 
 def l_grid() -> OccupancyGrid:
     """Corridor A: x 0..6, z 0..1.5; corridor B: x 4.5..6, z 1.5..7 (free cells are

@@ -1,9 +1,7 @@
 """``navi conformance`` against the kit: the fake world passes every rule, a world that
 lies about its body fails with the rule's name, and the MiniWorld adapter passes.
 
-Needs the ``navi`` binary: ``NAVI_BIN`` (``tools/dev.sh test`` sets it; a named binary
-that does not exist fails), else the repository's target/release or target/debug
-build; skipped when there is none."""
+Needs the ``navi`` binary: ``NAVI_BIN``, see ``conftest.repo_binary``."""
 
 from __future__ import annotations
 
@@ -15,32 +13,17 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import FakeWorld
+from conftest import FakeWorld, repo_binary
 from navi_adapter.server import ServerConfig, start
 from navi_adapter.world import Action, BodySpec, Pose
 
-REPO = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
 EPISODES = os.path.join(os.path.dirname(__file__), "..", "episodes", "miniworld_val.json.gz")
-
-
-def navi_bin() -> str:
-    named = os.environ.get("NAVI_BIN")
-    if named:
-        if not os.path.exists(named):
-            raise RuntimeError(f"NAVI_BIN={named} does not exist")
-        return named
-    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target"))
-    for profile in ("release", "debug"):
-        path = os.path.join(target, profile, "navi")
-        if os.path.exists(path):
-            return path
-    pytest.skip("no navi build found (cargo build -p navi-cli, or set NAVI_BIN)")
 
 
 def conformance(port: int, split: str) -> tuple[int, dict]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("NAVI_")}
     out = subprocess.run(
-        [navi_bin(), "conformance", "--environment", f"http://127.0.0.1:{port}", "--split", split, "--json"],
+        [repo_binary("navi", "NAVI_BIN"), "conformance", "--environment", f"http://127.0.0.1:{port}", "--split", split, "--json"],
         env=env,
         capture_output=True,
         text=True,

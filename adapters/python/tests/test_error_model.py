@@ -1,10 +1,7 @@
 """A Python client reads the error code and the field at fault of a failed call with
 the standard status helpers (grpc_status.rpc_status.from_call, ErrorInfo, BadRequest),
 against the kit's own server and against Navi's Rust simulator (``navi-sim serve``,
-``NAVI_SIM_BIN``; by default the repository's target/release or target/debug build).
-
-``tools/dev.sh test`` sets ``NAVI_SIM_BIN``: a named binary that does not exist fails the
-test; without the variable and without a build the test is skipped."""
+``NAVI_SIM_BIN``, see ``conftest.repo_binary``)."""
 
 from __future__ import annotations
 
@@ -19,24 +16,10 @@ from google.rpc import error_details_pb2
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_status import rpc_status
 
-from conftest import FakeWorld
+from conftest import FakeWorld, repo_binary
 from navi_adapter.proto import common_pb2, env_grpc, env_pb2
 from navi_adapter.server import start
 
-REPO = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
-
-
-def navi_sim_bin() -> str | None:
-    """The binary to start: NAVI_SIM_BIN, else an existing build of the repository."""
-    named = os.environ.get("NAVI_SIM_BIN")
-    if named:
-        return named
-    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target"))
-    for profile in ("release", "debug"):
-        path = os.path.join(target, profile, "navi-sim")
-        if os.path.exists(path):
-            return path
-    return None
 
 
 def read_error(err: grpc.RpcError):
@@ -113,11 +96,7 @@ def free_port() -> int:
 
 @pytest.fixture(scope="module")
 def navi_sim():
-    path = navi_sim_bin()
-    if path is None:
-        pytest.skip("no navi-sim build found (cargo build -p navi-sim, or set NAVI_SIM_BIN)")
-    if not os.path.exists(path):
-        raise RuntimeError(f"NAVI_SIM_BIN={path} does not exist")
+    path = repo_binary("navi-sim", "NAVI_SIM_BIN")
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("NAVI_")}
     env["NAVI_SIM_LISTEN"] = f"127.0.0.1:{port}"
