@@ -157,6 +157,19 @@ pub struct AgentConfig {
     /// terminal sub-goal: an instruction's goal seen close by ends the episode there
     /// instead of being walked past on the way to a waypoint.
     pub lookahead_terminal: bool,
+    /// The look-ahead commits the terminal sub-goal only where the last room the
+    /// instruction names before it is confirmed (that room's sub-goal verified on the
+    /// same visit): the stop target is in that room, and a doorway or a rug seen in
+    /// another room is not it.
+    pub lookahead_room_gate: bool,
+    /// The same-visit chain may complete a direction sub-goal ("make a right at the
+    /// doorway"). Off: the chain stops before it, so the direction steers the next
+    /// selection instead of completing where the body already stands.
+    pub chain_directions: bool,
+    /// On the terminal sub-goal, keep the last action for a STOP and stop where the
+    /// body is when the budget can no longer pay for another cycle (out of actions,
+    /// an episode never succeeds). Off: the budget simply runs out.
+    pub stop_on_budget: bool,
     /// A room exit followed by a room entry completes in the entered room
     /// (`plan::fold_exits`).
     pub fold_exits: bool,
@@ -176,6 +189,9 @@ impl Default for AgentConfig {
             chain_verify: true,
             sub_goal_cycles: 3,
             lookahead_terminal: true,
+            lookahead_room_gate: true,
+            chain_directions: false,
+            stop_on_budget: true,
             fold_exits: true,
         }
     }
@@ -510,6 +526,13 @@ impl<'a, 'p> Episode<'a, 'p> {
         self.give_up_stale_waypoint();
         let sub_goal = self.st.sub_goals[self.st.g].clone();
         tracing::info!(cycle = self.st.cycle, sub_goal = self.st.g, "cycle");
+        // Facing a view costs up to half a turn.
+        let face = 3 * self.heading.steps_per_view.unsigned_abs();
+        if self.budget_low(&sub_goal, face + 1) {
+            return self
+                .stop_on_budget("too few actions left to face a view and move")
+                .await;
+        }
         let sel = self.select(&sub_goal).await?;
         if self.body.episode_over() {
             return Ok(Flow::End);
@@ -517,6 +540,11 @@ impl<'a, 'p> Episode<'a, 'p> {
         let seg = self.segment(&sub_goal, &sel).await?;
         if self.body.episode_over() {
             return Ok(Flow::End);
+        }
+        if self.budget_low(&sub_goal, self.heading.full().unsigned_abs() + 1) {
+            return self
+                .stop_on_budget("too few actions left for the scan that would verify this stop")
+                .await;
         }
         if !seg.arrived {
             self.on_segment_failure(&sub_goal, sel.view, seg).await?;
@@ -535,6 +563,28 @@ impl<'a, 'p> Episode<'a, 'p> {
         };
         self.commit().await?;
         Ok(if stop { Flow::End } else { Flow::Continue })
+    }
+
+    /// On the terminal sub-goal, whether the budget can no longer pay for `need`
+    /// more actions (the STOP among them).
+    fn budget_low(&self, sub_goal: &v1::SubGoal, need: u32) -> bool {
+        self.cfg.stop_on_budget && sub_goal.terminal && self.body.actions_remaining() <= need
+    }
+
+    /// The terminal sub-goal's last stop when the budget runs out: STOP where the
+    /// body is, which is where the loop's last choice for the goal took it. An
+    /// episode whose actions run out without a STOP never succeeds; this one is
+    /// recorded as stopped on the budget, not as a verified commit.
+    async fn stop_on_budget(&mut self, why: &str) -> Result<Flow, AgentError> {
+        self.body.act(Action::Stop).await?;
+        self.out.spend.stop += 1;
+        self.out.stop_called = true;
+        self.out
+            .decisions
+            .push(format!("stop on the budget: {why}"));
+        self.mem.log.decide("stop", "budget", why);
+        self.commit().await?;
+        Ok(Flow::End)
     }
 
     /// A waypoint the verifier never confirms would hold the whole budget: after its
@@ -570,13 +620,22 @@ impl<'a, 'p> Episode<'a, 'p> {
     ) -> Result<Segment, AgentError> {
         let t = Instant::now();
         let c0 = self.body.count;
-        let mut seg = execute_local(&mut self.ports, &mut self.body, self.cfg, sel.point).await?;
+        // On the terminal sub-goal the last action is kept for the STOP.
+        let reserve = u32::from(self.cfg.stop_on_budget && sub_goal.terminal);
+        let mut seg = execute_local(
+            &mut self.ports,
+            &mut self.body,
+            self.cfg,
+            sel.point,
+            reserve,
+        )
+        .await?;
         if seg.arrived
             && sel.aimed
             && select::passes_through(sub_goal)
             && self.cfg.through_steps > 0
         {
-            let through = step_through(&mut self.body, self.cfg.through_steps).await?;
+            let through = step_through(&mut self.body, self.cfg.through_steps, reserve).await?;
             self.mem.log.decide(
                 "through",
                 format!("{} steps", through.len()),

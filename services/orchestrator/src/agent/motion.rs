@@ -145,6 +145,7 @@ pub(super) async fn execute_local(
     body: &mut dyn Body,
     cfg: &super::AgentConfig,
     point: Option<v1::Point2>,
+    reserve: u32,
 ) -> Result<Segment, AgentError> {
     let frame = body.frame().clone();
     let spec = body.spec();
@@ -195,6 +196,10 @@ pub(super) async fn execute_local(
                 // STOP ends the episode: only the loop may decide that, never a segment.
                 if action == Action::Stop || body.episode_over() {
                     seg.how = "segment asked to stop".into();
+                    break;
+                }
+                if body.actions_remaining() <= reserve {
+                    seg.how = format!("budget: the last {reserve} actions are kept");
                     break;
                 }
                 let img = body.act(action).await?.clone();
@@ -295,10 +300,11 @@ impl Body for Recording<'_> {
 pub(super) async fn step_through(
     body: &mut dyn Body,
     steps: u32,
+    reserve: u32,
 ) -> Result<Vec<Action>, AgentError> {
     let mut motion = Motion::new(body.frame());
     for _ in 0..steps {
-        if body.episode_over() {
+        if body.episode_over() || body.actions_remaining() <= reserve {
             break;
         }
         let img = body.act(Action::MoveForward).await?.clone();

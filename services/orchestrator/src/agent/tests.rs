@@ -72,6 +72,8 @@ impl Body for Corridor {
 #[derive(Default)]
 struct Reasoning {
     verifies: u32,
+    /// The plan Decompose answers; empty: walk down the hall, stop at the door.
+    plan: Vec<v1::SubGoal>,
 }
 
 fn steps_in(scan: &Option<v1::Scan>) -> u8 {
@@ -88,6 +90,12 @@ impl ReasoningPort for Reasoning {
         &mut self,
         _: v1::DecomposeRequest,
     ) -> Result<v1::DecomposeResponse, tonic::Status> {
+        if !self.plan.is_empty() {
+            return Ok(v1::DecomposeResponse {
+                sub_goals: self.plan.clone(),
+                call: None,
+            });
+        }
         let goal = |index: u32, text: &str, completion: v1::CompletionType, terminal| v1::SubGoal {
             index,
             text: text.into(),
@@ -256,14 +264,34 @@ async fn run(
     sink: &mut Keep,
     resume: &[CycleRecord],
 ) -> (Result<EpisodeOutcome, AgentError>, u32) {
-    let (mut reasoning, mut walk, mut places) = (Reasoning::default(), Walk, Places);
+    run_with(body, sink, resume, &AgentConfig::default()).await
+}
+
+async fn run_with(
+    body: &mut Corridor,
+    sink: &mut Keep,
+    resume: &[CycleRecord],
+    cfg: &AgentConfig,
+) -> (Result<EpisodeOutcome, AgentError>, u32) {
+    run_plan(body, sink, resume, cfg, Vec::new()).await
+}
+
+async fn run_plan(
+    body: &mut Corridor,
+    sink: &mut Keep,
+    resume: &[CycleRecord],
+    cfg: &AgentConfig,
+    plan: Vec<v1::SubGoal>,
+) -> (Result<EpisodeOutcome, AgentError>, u32) {
+    let mut reasoning = Reasoning { verifies: 0, plan };
+    let (mut walk, mut places) = (Walk, Places);
     let ports = Ports {
         reasoning: Box::new(&mut reasoning),
         localnav: Box::new(&mut walk),
         place: Box::new(&mut places),
         perception: None,
     };
-    let out = run_episode_on(body, ports, &AgentConfig::default(), sink, resume).await;
+    let out = run_episode_on(body, ports, cfg, sink, resume).await;
     (out, reasoning.verifies)
 }
 
@@ -332,7 +360,44 @@ async fn a_crashed_episode_resumes_from_its_committed_cycles() {
 }
 
 #[tokio::test]
+async fn on_the_terminal_sub_goal_the_last_actions_buy_a_stop() {
+    // 100 actions: cycle 1 commits sub-goal 0 after 69 (scan 30, face 6, walk 3,
+    // scan 30); cycle 2 faces (6) and walks (3), and the 22 actions left cannot pay
+    // for the scan that would verify the stop (30), so the loop stops there.
+    let fresh = || Keep {
+        records: Arc::new(Mutex::new(Vec::new())),
+        fail_at: None,
+    };
+    let mut body = Corridor::new(100);
+    let (out, _) = run(&mut body, &mut fresh(), &[]).await;
+    let out = out.expect("episode");
+    assert!(out.stop_called);
+    assert_eq!(out.committed, 1, "the terminal sub-goal was never verified");
+    assert_eq!(body.actions.len(), 79);
+    assert_eq!(body.actions.last(), Some(&Action::Stop));
+    assert_eq!(body.steps, 6);
+    assert!(
+        out.decisions
+            .iter()
+            .any(|d| d.starts_with("stop on the budget")),
+        "{:?}",
+        out.decisions
+    );
+    // Off, the same budget runs out without a STOP.
+    let cfg = AgentConfig {
+        stop_on_budget: false,
+        ..AgentConfig::default()
+    };
+    let mut body = Corridor::new(100);
+    let (out, _) = run_with(&mut body, &mut fresh(), &[], &cfg).await;
+    let out = out.expect("episode");
+    assert!(!out.stop_called);
+    assert_eq!(body.actions.len(), 100);
+}
+
+#[tokio::test]
 async fn the_budget_ends_the_loop_without_a_stop() {
+    // 60 actions run out on the waypoint (sub-goal 0), where no STOP is made.
     let mut body = Corridor::new(60);
     let mut sink = Keep {
         records: Arc::new(Mutex::new(Vec::new())),
@@ -343,4 +408,68 @@ async fn the_budget_ends_the_loop_without_a_stop() {
     assert!(!out.stop_called);
     assert_eq!(body.actions.len(), 60);
     assert!(!body.actions.contains(&Action::Stop));
+}
+
+#[tokio::test]
+async fn a_direction_is_walked_not_completed_where_the_last_sub_goal_was() {
+    // Enter a room (3 steps), make a right (a motion: 6 steps along), stop at the door.
+    let goal = |index: u32, text: &str, completion: v1::CompletionType, direction| v1::SubGoal {
+        index,
+        text: text.into(),
+        completion: completion as i32,
+        direction: direction as i32,
+        entities: vec!["doorway".into()],
+        terminal: index == 2,
+        ..Default::default()
+    };
+    let plan = vec![
+        goal(
+            0,
+            "enter the hall",
+            v1::CompletionType::RoomEnter,
+            v1::Direction::None,
+        ),
+        goal(
+            1,
+            "make a right at the doorway",
+            v1::CompletionType::DirectionFollow,
+            v1::Direction::Right,
+        ),
+        goal(
+            2,
+            "stop at the door",
+            v1::CompletionType::PortalStop,
+            v1::Direction::None,
+        ),
+    ];
+    let fresh = || Keep {
+        records: Arc::new(Mutex::new(Vec::new())),
+        fail_at: None,
+    };
+    let verified = |out: &EpisodeOutcome| {
+        out.decisions
+            .iter()
+            .filter(|d| d.contains("here too"))
+            .count()
+    };
+    let mut body = Corridor::new(500);
+    let cfg = AgentConfig::default();
+    let (out, verifies) = run_plan(&mut body, &mut fresh(), &[], &cfg, plan.clone()).await;
+    let out = out.expect("episode");
+    assert!(out.stop_called && out.committed == 3);
+    // Cycle 1 commits the room and does not verify the turn on the same visit;
+    // cycle 2 walks it (to 6 steps), commits it and, on that visit, the door.
+    assert_eq!(verifies, 3);
+    assert_eq!(verified(&out), 1);
+    let cfg = AgentConfig {
+        chain_directions: true,
+        ..AgentConfig::default()
+    };
+    let mut body = Corridor::new(500);
+    let (out, verifies) = run_plan(&mut body, &mut fresh(), &[], &cfg, plan).await;
+    assert!(out.expect("episode").stop_called);
+    assert_eq!(
+        verifies, 4,
+        "with the chain on, the turn is asked on the room's visit too"
+    );
 }

@@ -13,6 +13,20 @@ pub(super) fn is_bad_answer(status: &tonic::Status) -> bool {
         && navi_service::error::detail_of(status).is_some_and(|d| d.code.starts_with("vlm_"))
 }
 
+/// The last sub-goal from `from` (inclusive) up to the terminal `terminal`
+/// (exclusive) that is complete in a named room: the room the terminal's target is
+/// in. None when the instruction names no room on the way there.
+fn room_gate(sub_goals: &[v1::SubGoal], from: u32, terminal: u32) -> Option<v1::SubGoal> {
+    sub_goals
+        .iter()
+        .filter(|g| g.index >= from && g.index < terminal)
+        .rfind(|g| {
+            g.completion == v1::CompletionType::RoomEnter as i32
+                || (g.completion == v1::CompletionType::RoomExit as i32 && g.entities.len() >= 2)
+        })
+        .cloned()
+}
+
 /// How a verdict goes into the cycle log: the decision's kind ("verify",
 /// "lookahead") and what its rationale is prefixed with (empty: nothing).
 struct Note {
@@ -54,6 +68,27 @@ impl Episode<'_, '_> {
             Some(last)
                 if v != Verdict::Commit && self.cfg.lookahead_terminal && !sub_goal.terminal =>
             {
+                if self.cfg.lookahead_room_gate
+                    && let Some(gate) = room_gate(&self.st.sub_goals, sub_goal.index, last.index)
+                {
+                    // The terminal's room: the current sub-goal's own verdict when it
+                    // is that room's, else that room's sub-goal verified here.
+                    let here = if gate.index == sub_goal.index {
+                        v
+                    } else {
+                        let note = Note {
+                            label: "lookahead",
+                            context: format!(
+                                "the terminal sub-goal's room (sub-goal {}) here",
+                                gate.index
+                            ),
+                        };
+                        self.verify_here(&gate, kind, note).await?.0
+                    };
+                    if here != Verdict::Commit {
+                        return Ok((v, sub_goal.clone()));
+                    }
+                }
                 let note = Note {
                     label: "lookahead",
                     context: format!("the terminal sub-goal {} here", last.index),
@@ -81,6 +116,12 @@ impl Episode<'_, '_> {
         kind: v1::AssociationKind,
     ) -> Result<bool, AgentError> {
         while let Some(next) = self.st.sub_goals.get(self.st.g).cloned() {
+            if !self.cfg.chain_directions
+                && next.completion == v1::CompletionType::DirectionFollow as i32
+            {
+                // A direction needs a motion in it: it steers the next selection.
+                return Ok(false);
+            }
             let note = Note {
                 label: "verify",
                 context: format!("on arrival for sub-goal {}", next.index),
@@ -152,5 +193,44 @@ impl Episode<'_, '_> {
             .log
             .decide(note.label, format!("{v:?}").to_lowercase(), rationale);
         Ok((v, why))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn goal(index: u32, completion: v1::CompletionType, entities: &[&str]) -> v1::SubGoal {
+        v1::SubGoal {
+            index,
+            completion: completion as i32,
+            entities: entities.iter().map(|e| e.to_string()).collect(),
+            terminal: false,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_look_ahead_is_gated_by_the_last_room_before_the_terminal() {
+        use v1::CompletionType as C;
+        let plan = [
+            goal(0, C::RoomExit, &["kitchen", "hallway"]),
+            goal(1, C::RoomEnter, &["hallway"]),
+            goal(2, C::RoomEnter, &["living room"]),
+            goal(3, C::ObjectReach, &["sofa"]),
+            goal(4, C::ObjectStop, &["rug"]),
+        ];
+        // From sub-goal 0 the rug is in the living room (sub-goal 2).
+        assert_eq!(room_gate(&plan, 0, 4).map(|g| g.index), Some(2));
+        // Working on the living room itself, it is its own gate.
+        assert_eq!(room_gate(&plan, 2, 4).map(|g| g.index), Some(2));
+        // Past the last room, nothing gates the look-ahead.
+        assert_eq!(room_gate(&plan, 3, 4), None);
+        // An exit that names only the room it leaves says nothing of where the goal is.
+        let plan = [
+            goal(0, C::RoomExit, &["kitchen"]),
+            goal(1, C::ObjectStop, &["sink"]),
+        ];
+        assert_eq!(room_gate(&plan, 0, 1), None);
     }
 }

@@ -84,6 +84,11 @@ pub fn decompose_traced(instruction: &str) -> Result<Decomposition, ReasoningErr
                     goals.push(*d);
                     ClauseOutcome::SubGoal((goals.len() - 1) as u32)
                 }
+                Analysis::RoomThenTurn(room, turn) => {
+                    goals.push(*room);
+                    goals.push(*turn);
+                    ClauseOutcome::SubGoal((goals.len() - 2) as u32)
+                }
                 Analysis::BareStop => match goals.last_mut() {
                     Some(prev) => {
                         prev.stop = true;
@@ -917,6 +922,9 @@ impl Draft {
 
 enum Analysis {
     Goal(Box<Draft>),
+    /// "turn left in the library": be in the room, then turn there (two sub-goals,
+    /// the room first; the turn steers whatever comes after it).
+    RoomThenTurn(Box<Draft>, Box<Draft>),
     BareStop,
     Nothing,
 }
@@ -1091,6 +1099,37 @@ fn analyse(clause: &[Tok], last_sentence: bool) -> Analysis {
         }
     }
     let ordinal = target.and_then(|t| t.ordinal).or(loose_ordinal);
+    // A turn "in the <room>" happens once the body is in that room: the room is a
+    // place to reach (and to verify), the turn what to do there. As one direction
+    // sub-goal it completed wherever the body happened to be, with nothing checked.
+    if let Some(t) = target.filter(|t| {
+        completion == C::DirectionFollow
+            && turn
+            && t.kind == Kind::Room
+            && matches!(t.relation.as_str(), "in" | "inside")
+    }) {
+        let room = Draft {
+            text: text.clone(),
+            completion: C::RoomEnter,
+            entities: vec![t.text.clone()],
+            direction: Direction::None,
+            relation: "into".into(),
+            ordinal,
+            visual_query: t.text.clone(),
+            stop: false,
+        };
+        let turn = Draft {
+            text,
+            completion: C::DirectionFollow,
+            entities: Vec::new(),
+            direction,
+            relation: String::new(),
+            ordinal: None,
+            visual_query: String::new(),
+            stop: stop_at.is_some(),
+        };
+        return Analysis::RoomThenTurn(Box::new(room), Box::new(turn));
+    }
     Analysis::Goal(Box::new(Draft {
         text,
         completion,
@@ -1153,6 +1192,31 @@ mod tests {
                 "turn left"
             ]
         );
+    }
+
+    #[test]
+    fn a_turn_in_a_room_is_the_room_then_the_turn() {
+        let g =
+            decompose("Leave the bedroom. Turn slightly left in the kitchen. Stop at the sink.")
+                .expect("decomposed");
+        let kinds: Vec<CompletionType> = g.iter().map(|g| g.completion).collect();
+        assert_eq!(
+            kinds,
+            [
+                CompletionType::RoomExit,
+                CompletionType::RoomEnter,
+                CompletionType::DirectionFollow,
+                CompletionType::ObjectStop
+            ]
+        );
+        assert_eq!(g[1].entities, ["kitchen"]);
+        assert_eq!(g[1].direction, Direction::None);
+        assert_eq!(g[2].direction, Direction::SlightLeft);
+        assert!(g[2].entities.is_empty() && g[2].visual_query.is_empty());
+        // A turn at a landmark stays one direction sub-goal.
+        let g = decompose("Take a left at the doorway. Stop at the sink.").expect("decomposed");
+        assert_eq!(g[0].completion, CompletionType::DirectionFollow);
+        assert_eq!(g.len(), 2);
     }
 
     #[test]

@@ -397,6 +397,8 @@ fn furnishing_views(room: &str, evidence: &[ViewEvidence]) -> usize {
 const REACH_AREA: f32 = 0.015;
 /// ... and as "stop at it" from this fraction.
 const STOP_AREA: f32 = 0.03;
+/// A detection of a stop target or waypoint counts from this confidence.
+const DETECTED: f32 = 0.5;
 /// Share of the six views that must agree on the room.
 const ROOM_SHARE: f32 = 0.5;
 /// A stop target whose box reaches this low in a view stands within about 3 m of a
@@ -518,7 +520,7 @@ fn verify_from_evidence(
             let near = !door
                 && !flat
                 && evidence.iter().any(|e| {
-                    e.phrase_score.unwrap_or(0.0) >= 0.5
+                    e.phrase_score.unwrap_or(0.0) >= DETECTED
                         && e.phrase_bottom.is_some_and(|b| b >= NEAR_BOTTOM)
                         && e.phrase_area.unwrap_or(0.0) >= REACH_AREA / 3.0
                 });
@@ -532,7 +534,7 @@ fn verify_from_evidence(
                 return None;
             }
             Some(match best {
-                Some((s, a)) if s >= 0.5 && a >= need => (
+                Some((s, a)) if s >= DETECTED && a >= need => (
                     Verdict::Commit,
                     format!(
                         "{what} detected at {s:.2} covering {:.1} % of a view",
@@ -543,7 +545,7 @@ fn verify_from_evidence(
                     Verdict::Commit,
                     format!("{what} detected standing on the floor low in a view: close by"),
                 ),
-                Some((s, a)) if s >= 0.5 => (
+                Some((s, a)) if s >= DETECTED => (
                     Verdict::Intermediate,
                     format!(
                         "{what} in sight at {s:.2} but small ({:.1} % of a view): not there yet",
