@@ -45,6 +45,24 @@ async fn rest_mission_reaches_a_terminal_state_with_sse_events() {
     let robot = h.robot(&id, &cred, "0", |_| {});
     h.wait_robot(&key, "r1", "ONLINE").await;
     let instruction = wait_instruction(&robot).await;
+    // A backbone the reasoning service does not serve is refused at submit (issue 18,
+    // defect 12), naming it and the ones it serves; nothing is queued.
+    let mut bad = quick_params(150);
+    bad["backbone"] = serde_json::json!("no-such-vlm");
+    let r = h
+        .submit(
+            &key,
+            serde_json::json!({"robot": "r1", "instruction": instruction, "parameters": bad}),
+            None,
+        )
+        .await;
+    assert_eq!(r.status(), 400);
+    let p: serde_json::Value = r.json().await.expect("problem");
+    let detail = p["detail"].as_str().expect("detail");
+    assert!(
+        detail.contains("no-such-vlm") && detail.contains("emulator"),
+        "{detail}"
+    );
     let r = h
         .submit(&key, serde_json::json!({"robot": "r1", "instruction": instruction, "parameters": quick_params(150)}), None)
         .await;

@@ -105,6 +105,9 @@ impl Api {
             .ok_or_else(|| {
                 MissionsError::NotFound(format!("robot {}", navi_service::echo(&req.robot)))
             })?;
+        self.dispatcher
+            .check_backbone(&req.parameters.backbone)
+            .await?;
         let s = self
             .store
             .submit(

@@ -15,6 +15,9 @@ use std::time::Duration;
 use tokio::sync::{Notify, watch};
 use uuid::Uuid;
 
+/// How long submit waits for the reasoning service's list of backbones.
+const BACKBONE_CHECK: Duration = Duration::from_secs(3);
+
 /// A running mission's cancel signal, robot and pause signal.
 type Control = (watch::Sender<bool>, Uuid, watch::Sender<bool>);
 
@@ -48,6 +51,37 @@ impl Dispatcher {
             tasks: Mutex::new(Vec::new()),
             wake: Notify::new(),
         })
+    }
+
+    /// Refuses a backbone the reasoning service does not serve: the caller's mistake,
+    /// answered at submit instead of when the robot is already waiting. A reasoning
+    /// service that cannot be asked (down, restarting, slow) does not block
+    /// submission: the mission is queued, and if the name is still unknown when it
+    /// runs it fails with that cause.
+    pub async fn check_backbone(&self, backbone: &str) -> Result<(), MissionsError> {
+        let mut client = self.services.reasoning.clone();
+        let mut req = tonic::Request::new(navi_proto::v1::ListBackbonesRequest {});
+        req.set_timeout(BACKBONE_CHECK);
+        let served = match tokio::time::timeout(BACKBONE_CHECK, client.list_backbones(req)).await {
+            Ok(Ok(r)) => r.into_inner().backbones,
+            Ok(Err(status)) => {
+                tracing::warn!(code = ?status.code(), "backbone not checked at submit: ListBackbones failed");
+                return Ok(());
+            }
+            Err(_) => {
+                tracing::warn!("backbone not checked at submit: ListBackbones timed out");
+                return Ok(());
+            }
+        };
+        if served.iter().any(|b| b.name == backbone) {
+            return Ok(());
+        }
+        let names: Vec<&str> = served.iter().take(32).map(|b| b.name.as_str()).collect();
+        Err(MissionsError::Invalid(format!(
+            "parameters.backbone: {} is not served by the reasoning service (it serves: {})",
+            navi_service::echo(backbone),
+            names.join(", ")
+        )))
     }
 
     /// Signals a running mission to stop (the store already has the request).
