@@ -170,6 +170,9 @@ pub struct AgentConfig {
     /// body is when the budget can no longer pay for another cycle (out of actions,
     /// an episode never succeeds). Off: the budget simply runs out.
     pub stop_on_budget: bool,
+    /// After the terminal thing or doorway commits, walk up to where perception sees
+    /// it before the STOP (one segment). Off: STOP where it was verified.
+    pub approach_terminal: bool,
     /// A room exit followed by a room entry completes in the entered room
     /// (`plan::fold_exits`).
     pub fold_exits: bool,
@@ -192,6 +195,7 @@ impl Default for AgentConfig {
             lookahead_room_gate: true,
             chain_directions: false,
             stop_on_budget: true,
+            approach_terminal: true,
             fold_exits: true,
         }
     }
@@ -715,6 +719,10 @@ impl<'a, 'p> Episode<'a, 'p> {
         };
         if !stop {
             return Ok(false);
+        }
+        if self.cfg.approach_terminal && !self.body.episode_over() {
+            let terminal = self.st.sub_goals[self.st.g.min(self.st.sub_goals.len() - 1)].clone();
+            self.approach(&terminal).await?;
         }
         if self.body.episode_over() {
             // The scan that verified it spent the last action: no STOP can be sent.

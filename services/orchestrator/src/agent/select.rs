@@ -124,6 +124,69 @@ impl Episode<'_, '_> {
         }
     }
 
+    /// The terminal target just committed, walked up to before the STOP: a thing or a
+    /// doorway seen covering a few percent of a view is metres away. The body faces
+    /// the view where perception sees `target`'s phrase most prominently and runs one
+    /// segment to the floor under it (the last action kept for the STOP). Nothing
+    /// happens for a room, without perception, or when nothing is seen.
+    #[tracing::instrument(name = "approach", skip_all)]
+    pub(super) async fn approach(&mut self, target: &v1::SubGoal) -> Result<(), AgentError> {
+        use v1::CompletionType as C;
+        if !matches!(
+            v1::CompletionType::try_from(target.completion),
+            Ok(C::ObjectStop | C::PortalStop)
+        ) {
+            return Ok(());
+        }
+        let Some(phrase) = aim_phrase(target) else {
+            return Ok(());
+        };
+        let (_, masks) = ground_scan(&mut self.ports, &self.st.scan, &mut self.mem.log).await;
+        let mut best: Option<(u32, v1::Point2, f32)> = None;
+        for (i, mask) in masks.iter().enumerate().take(self.st.scan.views.len()) {
+            let Some(img) = self.st.scan.views[i].image.clone() else {
+                continue;
+            };
+            if let Some((p, strength)) = aim_at(&mut self.ports, &img, mask, &phrase).await
+                && best.as_ref().is_none_or(|b| strength > b.2)
+            {
+                best = Some((i as u32, p, strength));
+            }
+        }
+        let Some((view, point, strength)) = best else {
+            self.mem.log.decide(
+                "approach",
+                "none",
+                format!("{phrase} not detected in the scan"),
+            );
+            return Ok(());
+        };
+        let c0 = self.body.count;
+        let facing = view as i32 * self.heading.steps_per_view;
+        turn(&mut self.body, &mut self.heading, facing).await?;
+        self.out.spend.face += self.body.count - c0;
+        if self.body.actions_remaining() <= 1 {
+            return Ok(());
+        }
+        let c0 = self.body.count;
+        let seg =
+            super::motion::execute_local(&mut self.ports, &mut self.body, self.cfg, Some(point), 1)
+                .await?;
+        self.out.spend.segment += self.body.count - c0;
+        self.mem.log.decide(
+            "approach",
+            format!("view {view}"),
+            format!(
+                "{phrase} at ({:.0}, {:.0}), strength {strength:.2}: {} after {} actions",
+                point.x_px,
+                point.y_px,
+                seg.how,
+                seg.actions.len()
+            ),
+        );
+        Ok(())
+    }
+
     /// Turns to `view`, takes frames at -`side`, 0 and +`side` turn steps around it,
     /// asks the backbone to refine, and faces the refined pick. Returns the target
     /// point.
