@@ -231,6 +231,19 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     });
     std::fs::write(&report_path, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", report_path.display()))?;
+    // Beside it, one line per episode without the trace: what a notebook reads.
+    let lines_path = report_path.with_extension("jsonl");
+    let mut lines = String::new();
+    for r in &results {
+        let mut v = serde_json::to_value(r)?;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("trace");
+        }
+        lines.push_str(&serde_json::to_string(&v)?);
+        lines.push('\n');
+    }
+    std::fs::write(&lines_path, lines)
+        .with_context(|| format!("writing {}", lines_path.display()))?;
     if json {
         println!(
             "{}",

@@ -113,7 +113,7 @@ pub struct ReportArgs {
     /// Store URL (default: NAVI_DATABASE_URL, else the embedded SQLite store).
     #[arg(long, env = "NAVI_DATABASE_URL", hide_env_values = true, default_value = DEFAULT_STORE)]
     pub store: String,
-    /// Folder for report.json, report.md and report.html.
+    /// Folder for report.json, report.md, report.html and results.jsonl.
     #[arg(long)]
     pub out: Option<PathBuf>,
     #[arg(long)]
@@ -558,18 +558,21 @@ pub async fn report(args: ReportArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes report.json, report.md and report.html into `dir`; returns their paths.
+/// Writes report.json, report.md, report.html and results.jsonl (one line per
+/// episode) into `dir`; returns their paths.
 pub fn write_report(report: &SweepReport, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let files = vec![
         dir.join("report.json"),
         dir.join("report.md"),
         dir.join("report.html"),
+        dir.join("results.jsonl"),
     ];
     let contents = [
         serde_json::to_string_pretty(report)?,
         markdown(report),
         html(report),
+        navi_eval::report::results_jsonl(report)?,
     ];
     for (f, c) in files.iter().zip(contents) {
         std::fs::write(f, c).with_context(|| format!("writing {}", f.display()))?;

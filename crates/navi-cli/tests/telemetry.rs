@@ -93,6 +93,20 @@ fn navi_run_exits_non_zero_when_an_episode_errors() {
         stderr.contains("1 of 1 episodes ended in an error"),
         "{stderr}"
     );
+    // Beside the report, one JSON line per episode, without the trace.
+    let jsonl = std::fs::read_dir(&dir)
+        .expect("report dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "jsonl"))
+        .expect("a .jsonl beside the report");
+    let text = std::fs::read_to_string(&jsonl).expect("jsonl");
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    assert_eq!(lines.len(), 1, "{text}");
+    assert_eq!(lines[0]["failure"], "error", "{text}");
+    assert!(lines[0].get("trace").is_none() && lines[0]["episode_id"].is_string());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -133,6 +133,22 @@ pub struct EpisodeRow {
     pub cost_usd: f64,
     pub wall_time_s: f64,
     pub error: Option<String>,
+    /// The rung of the failure ladder (`null` for a success).
+    pub failure: Option<&'static str>,
+    pub path_length_m: f64,
+    /// Where the episode's actions went (the loop's `spend`; `null` when errored).
+    pub spend: serde_json::Value,
+}
+
+/// One JSON object per line, one line per episode: the artefact a notebook or
+/// another harness reads (`results.jsonl` beside the report).
+pub fn results_jsonl(report: &SweepReport) -> Result<String, serde_json::Error> {
+    let mut out = String::new();
+    for row in &report.episodes {
+        out.push_str(&serde_json::to_string(row)?);
+        out.push('\n');
+    }
+    Ok(out)
 }
 
 /// The paper's names for what the loop measures.
@@ -408,6 +424,14 @@ pub fn assemble(
             cost_usd: r.metrics.cost_usd,
             wall_time_s: r.metrics.wall_time_s,
             error: r.metrics.error.clone(),
+            failure: failure_of(r).map(|f| f.name()),
+            path_length_m: r.metrics.path_length_m,
+            spend: r
+                .metrics
+                .outcome
+                .get("spend")
+                .cloned()
+                .unwrap_or(serde_json::Value::Null),
         })
         .collect();
     SweepReport {
@@ -534,5 +558,18 @@ mod tests {
         assert_eq!(exec.per_step_ms, Some(20.0));
         assert_eq!(r.episodes.len(), 4);
         assert_eq!(r.episodes[3].ne_m, None);
+        // One line per episode, each an object with its metrics and ladder rung.
+        let jsonl = results_jsonl(&r).expect("jsonl");
+        let lines: Vec<serde_json::Value> = jsonl
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("a JSON line"))
+            .collect();
+        assert_eq!(lines.len(), 4);
+        assert_eq!(lines[0]["episode_id"], "1");
+        assert_eq!(lines[0]["failure"], serde_json::Value::Null);
+        assert_eq!(lines[3]["failure"], "error");
+        assert_eq!(lines[3]["ne_m"], serde_json::Value::Null);
+        assert_eq!(lines[1]["vlm_calls"], 7);
+        assert!(lines[1]["failure"].is_string());
     }
 }
