@@ -110,6 +110,57 @@ fn navi_run_exits_non_zero_when_an_episode_errors() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn navi_run_shows_live_progress_on_a_terminal_only() {
+    // Under a pseudo-terminal (util-linux `script`), stderr is a terminal: the
+    // progress line is drawn. Piped, as in every other test, it is not.
+    let dir = std::env::temp_dir().join(format!("navi-run-progress-{}", std::process::id()));
+    let cmd = format!(
+        "{} run --split train --limit 1 --backbone no-such-backbone --report-dir {}",
+        env!("CARGO_BIN_EXE_navi"),
+        dir.display()
+    );
+    let mut script = Command::new("script");
+    for (k, _) in std::env::vars() {
+        if k.starts_with("NAVI_") {
+            script.env_remove(k);
+        }
+    }
+    let out = script
+        .args(["-qec", &cmd, "/dev/null"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("script (util-linux)");
+    let tty = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        tty.contains("1/1 done, 0 running, 1 failed") && tty.contains("ETA"),
+        "{tty}"
+    );
+    assert!(tty.contains("SR so far 0.0 %"), "{tty}");
+    let piped = navi_without_navi_env()
+        .args([
+            "run",
+            "--split",
+            "train",
+            "--limit",
+            "1",
+            "--backbone",
+            "no-such-backbone",
+        ])
+        .arg("--report-dir")
+        .arg(&dir)
+        .stdin(Stdio::null())
+        .output()
+        .expect("navi run");
+    let both = format!(
+        "{}{}",
+        String::from_utf8_lossy(&piped.stdout),
+        String::from_utf8_lossy(&piped.stderr)
+    );
+    assert!(!both.contains("episodes/min"), "{both}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 mod procs;
 
 use opentelemetry_proto::tonic::collector::trace::v1::trace_service_server::{

@@ -25,6 +25,7 @@ pub mod decompose;
 pub mod localnav;
 pub mod perception;
 pub mod place;
+pub mod progress;
 pub mod report;
 pub mod runner;
 pub mod stats;

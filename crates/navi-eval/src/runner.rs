@@ -414,13 +414,44 @@ pub async fn run_many(
     cfg: &AgentConfig,
     concurrency: usize,
 ) -> Vec<EpisodeResult> {
+    let progress = crate::progress::Progress::new(episode_ids.len());
+    run_many_with(
+        env,
+        eval,
+        services,
+        split,
+        episode_ids,
+        cfg,
+        concurrency,
+        &progress,
+    )
+    .await
+}
+
+/// [`run_many`], reporting each episode's start and end to `progress`.
+#[allow(clippy::too_many_arguments)]
+pub async fn run_many_with(
+    env: EnvironmentClient<Channel>,
+    eval: EvaluatorClient<Channel>,
+    services: Services,
+    split: &str,
+    episode_ids: &[String],
+    cfg: &AgentConfig,
+    concurrency: usize,
+    progress: &crate::progress::Progress,
+) -> Vec<EpisodeResult> {
     use futures::StreamExt;
     futures::stream::iter(episode_ids.iter().cloned())
         .map(|id| {
             let (env, eval, services, cfg) =
                 (env.clone(), eval.clone(), services.clone(), cfg.clone());
             let split = split.to_string();
-            async move { run_one(env, eval, services, &split, &id, &cfg).await }
+            async move {
+                progress.started_one();
+                let r = run_one(env, eval, services, &split, &id, &cfg).await;
+                progress.finished_one(r.success, r.error.is_some());
+                r
+            }
         })
         .buffered(concurrency.max(1))
         .collect()
