@@ -44,14 +44,9 @@ const TABLE: &[(&str, &[Expect])] = &[
         "Leave the kitchen and take a left in the hallway. Walk past the large wooden table and enter the living room through the doorway. Stop next to the white couch.",
         &[
             (C::RoomExit, D::None, &["kitchen"], "out of", 0, "kitchen"),
-            (
-                C::DirectionFollow,
-                D::Left,
-                &["hallway"],
-                "in",
-                0,
-                "hallway",
-            ),
+            // a turn in a room: the room to reach, then the turn
+            (C::RoomEnter, D::None, &["hallway"], "into", 0, "hallway"),
+            (C::DirectionFollow, D::Left, &[], "", 0, ""),
             (
                 C::ObjectReach,
                 D::None,
@@ -122,14 +117,9 @@ const TABLE: &[(&str, &[Expect])] = &[
         "Leave the bedroom and take a left in the hallway. Go straight and go into the room that is the second on the left. Stop in the doorway to the room. ",
         &[
             (C::RoomExit, D::None, &["bedroom"], "out of", 0, "bedroom"),
-            (
-                C::DirectionFollow,
-                D::Left,
-                &["hallway"],
-                "in",
-                0,
-                "hallway",
-            ),
+            // a turn in a room: the room to reach, then the turn
+            (C::RoomEnter, D::None, &["hallway"], "into", 0, "hallway"),
+            (C::DirectionFollow, D::Left, &[], "", 0, ""),
             (C::DirectionFollow, D::Forward, &[], "", 0, ""),
             (C::RoomEnter, D::Left, &["room"], "into", 2, "room"),
             (
@@ -232,7 +222,9 @@ const TABLE: &[(&str, &[Expect])] = &[
         "Leave the room and take a left int he hall. Enter the room which is first on the right.Take a right and stop on the rug in front of the animal head on the floor. ",
         &[
             (C::RoomExit, D::None, &["room"], "out of", 0, "room"),
-            (C::DirectionFollow, D::Left, &["hall"], "in", 0, "hall"),
+            // a turn in a room: the room to reach, then the turn
+            (C::RoomEnter, D::None, &["hall"], "into", 0, "hall"),
+            (C::DirectionFollow, D::Left, &[], "", 0, ""),
             (C::RoomEnter, D::Right, &["room"], "into", 1, "room"),
             (C::DirectionFollow, D::Right, &[], "", 0, ""),
             (
