@@ -175,8 +175,19 @@ case "$cmd" in
     export NAVI_TEST_DATABASE_URL="${NAVI_TEST_DATABASE_URL:-postgres://postgres:postgres@127.0.0.1:5432/postgres}"
     export NAVI_TEST_REDIS_URL="${NAVI_TEST_REDIS_URL:-redis://127.0.0.1:6379}"
     phase fmt cargo fmt --all -- --check
-    phase clippy cargo clippy --workspace --all-targets -q -- -D warnings
-    phase build cargo test --workspace --no-run -q
+    if command -v clippy-driver >/dev/null 2>&1; then
+      # Clippy rides on the test build: clippy-driver wraps rustc for the workspace's
+      # own crates (what `cargo clippy` does over a check build), so the dependencies
+      # are compiled once, not in check mode and then again for the tests (that was
+      # 6 of CI's 19 minutes). -D warnings stops at the workspace: cargo caps lints for
+      # registry dependencies. The tests phase keeps both, or it would rebuild.
+      export RUSTC_WORKSPACE_WRAPPER="$(command -v clippy-driver)"
+      export RUSTFLAGS="${RUSTFLAGS:+$RUSTFLAGS }-D warnings"
+      phase clippy+build cargo test --workspace --no-run -q
+    else
+      phase clippy cargo clippy --workspace --all-targets -q -- -D warnings
+      phase build cargo test --workspace --no-run -q
+    fi
     phase tests cargo test --workspace
     phase adapters test_adapters
     log "phases: ${PHASES[*]} (total $((SECONDS - T0)) s)"
