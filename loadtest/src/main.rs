@@ -198,6 +198,7 @@ async fn sweep(
         let slept0 = slept_ms(&cluster).await?;
         let cpu0 = cpu_seconds();
         let t0 = Instant::now();
+        let progress = navi_eval::progress::Progress::new(wave_ids.len());
         let run = navi_eval::runner::run_many(
             cluster.env.clone(),
             cluster.eval.clone(),
@@ -206,6 +207,7 @@ async fn sweep(
             &wave_ids,
             &cfg,
             n,
+            &progress,
         );
         let results = match tokio::time::timeout(wave_timeout, run).await {
             Ok(r) => r,

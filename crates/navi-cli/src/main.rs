@@ -204,7 +204,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     let progress = navi_eval::progress::Progress::new(ids.len());
     let live = !json && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let results = {
-        let run = navi_eval::runner::run_many_with(
+        let run = navi_eval::runner::run_many(
             cluster.env.clone(),
             cluster.eval.clone(),
             cluster.services.clone(),

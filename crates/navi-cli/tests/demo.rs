@@ -46,6 +46,7 @@ async fn two_episodes_run_through_every_service() {
         ..Default::default()
     };
     let ids = vec!["0".to_string(), "1".to_string()];
+    let progress = navi_eval::progress::Progress::new(ids.len());
     let results = navi_eval::runner::run_many(
         cluster.env.clone(),
         cluster.eval.clone(),
@@ -54,9 +55,17 @@ async fn two_episodes_run_through_every_service() {
         &ids,
         &cfg,
         2,
+        &progress,
     )
     .await;
     assert_eq!(results.len(), 2);
+    // The runner told the progress about every start and end.
+    let counts = progress.counts();
+    assert_eq!((counts.done, counts.running, counts.failed), (2, 0, 0));
+    assert_eq!(
+        counts.successes,
+        results.iter().filter(|r| r.success).count()
+    );
     for r in &results {
         assert!(
             r.error.is_none(),

@@ -6,7 +6,11 @@ use std::process::{Command, Stdio};
 
 /// `navi`, with none of this process's `NAVI_*` variables.
 fn navi_without_navi_env() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_navi"));
+    without_navi_env(Command::new(env!("CARGO_BIN_EXE_navi")))
+}
+
+/// `c` without the test's own `NAVI_*` variables (unknown ones are refused by navi).
+fn without_navi_env(mut c: Command) -> Command {
     for (k, _) in std::env::vars() {
         if k.starts_with("NAVI_") {
             c.env_remove(k);
@@ -93,6 +97,8 @@ fn navi_run_exits_non_zero_when_an_episode_errors() {
         stderr.contains("1 of 1 episodes ended in an error"),
         "{stderr}"
     );
+    // Piped, no progress line is drawn (navi_run_shows_live_progress_on_a_terminal).
+    assert!(!stderr.contains("episodes/min"), "{stderr}");
     // Beside the report, one JSON line per episode, without the trace.
     let jsonl = std::fs::read_dir(&dir)
         .expect("report dir")
@@ -111,22 +117,16 @@ fn navi_run_exits_non_zero_when_an_episode_errors() {
 }
 
 #[test]
-fn navi_run_shows_live_progress_on_a_terminal_only() {
+fn navi_run_shows_live_progress_on_a_terminal() {
     // Under a pseudo-terminal (util-linux `script`), stderr is a terminal: the
-    // progress line is drawn. Piped, as in every other test, it is not.
+    // progress line is drawn (piped, it is not: navi_run_exits_non_zero_when_an_episode_errors).
     let dir = std::env::temp_dir().join(format!("navi-run-progress-{}", std::process::id()));
     let cmd = format!(
         "{} run --split train --limit 1 --backbone no-such-backbone --report-dir {}",
         env!("CARGO_BIN_EXE_navi"),
         dir.display()
     );
-    let mut script = Command::new("script");
-    for (k, _) in std::env::vars() {
-        if k.starts_with("NAVI_") {
-            script.env_remove(k);
-        }
-    }
-    let out = script
+    let out = without_navi_env(Command::new("script"))
         .args(["-qec", &cmd, "/dev/null"])
         .stdin(Stdio::null())
         .output()
@@ -137,27 +137,6 @@ fn navi_run_shows_live_progress_on_a_terminal_only() {
         "{tty}"
     );
     assert!(tty.contains("SR so far 0.0 %"), "{tty}");
-    let piped = navi_without_navi_env()
-        .args([
-            "run",
-            "--split",
-            "train",
-            "--limit",
-            "1",
-            "--backbone",
-            "no-such-backbone",
-        ])
-        .arg("--report-dir")
-        .arg(&dir)
-        .stdin(Stdio::null())
-        .output()
-        .expect("navi run");
-    let both = format!(
-        "{}{}",
-        String::from_utf8_lossy(&piped.stdout),
-        String::from_utf8_lossy(&piped.stderr)
-    );
-    assert!(!both.contains("episodes/min"), "{both}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

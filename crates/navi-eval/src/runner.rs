@@ -404,33 +404,10 @@ fn trajectory_json(t: &v1::TrajectoryResponse) -> serde_json::Value {
     })
 }
 
-/// Runs episodes with at most `concurrency` at once.
-pub async fn run_many(
-    env: EnvironmentClient<Channel>,
-    eval: EvaluatorClient<Channel>,
-    services: Services,
-    split: &str,
-    episode_ids: &[String],
-    cfg: &AgentConfig,
-    concurrency: usize,
-) -> Vec<EpisodeResult> {
-    let progress = crate::progress::Progress::new(episode_ids.len());
-    run_many_with(
-        env,
-        eval,
-        services,
-        split,
-        episode_ids,
-        cfg,
-        concurrency,
-        &progress,
-    )
-    .await
-}
-
-/// [`run_many`], reporting each episode's start and end to `progress`.
+/// Runs episodes with at most `concurrency` at once, reporting each one's start and
+/// end to `progress`.
 #[allow(clippy::too_many_arguments)]
-pub async fn run_many_with(
+pub async fn run_many(
     env: EnvironmentClient<Channel>,
     eval: EvaluatorClient<Channel>,
     services: Services,
