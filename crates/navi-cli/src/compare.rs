@@ -4,69 +4,42 @@
 //! for SR. An episode either run lacks is left out and counted.
 
 use anyhow::Context;
-use navi_eval::stats::{mcnemar_exact, paired_difference, wilson};
-use std::collections::HashMap;
+use navi_eval::compare::{Outcome, paired};
 
-/// (success, spl) by episode id, in file order.
-fn rows(report: &serde_json::Value) -> anyhow::Result<Vec<(String, bool, f64)>> {
+/// The episodes of a report, in file order.
+fn rows(report: &serde_json::Value) -> anyhow::Result<Vec<Outcome>> {
     let eps = report["episodes"]
         .as_array()
         .context("the report has no \"episodes\" list")?;
     eps.iter()
         .map(|e| {
-            let id = e["episode_id"]
+            let key = e["episode_id"]
                 .as_str()
                 .context("an episode without \"episode_id\"")?
                 .to_string();
             // An errored episode is a failure whatever the row says.
             let errored = !e["error"].is_null();
-            let success = e["success"].as_bool().unwrap_or(false) && !errored;
-            let spl = if errored {
-                0.0
-            } else {
-                e["spl"].as_f64().unwrap_or(0.0)
-            };
-            Ok((id, success, spl))
+            Ok(Outcome {
+                key,
+                success: e["success"].as_bool().unwrap_or(false) && !errored,
+                spl: if errored {
+                    0.0
+                } else {
+                    e["spl"].as_f64().unwrap_or(0.0)
+                },
+            })
         })
         .collect()
 }
 
 /// The comparison of `a` against `b` as a JSON document.
 pub fn compare(a: &serde_json::Value, b: &serde_json::Value) -> anyhow::Result<serde_json::Value> {
-    let (ra, rb) = (rows(a)?, rows(b)?);
-    let by_id: HashMap<&str, (bool, f64)> = rb
-        .iter()
-        .map(|(id, s, p)| (id.as_str(), (*s, *p)))
-        .collect();
-    let paired: Vec<((bool, f64), (bool, f64))> = ra
-        .iter()
-        .filter_map(|(id, s, p)| by_id.get(id.as_str()).map(|o| ((*s, *p), *o)))
-        .collect();
-    let n = paired.len();
-    let sr_a: Vec<f64> = paired
-        .iter()
-        .map(|(x, _)| f64::from(u8::from(x.0)))
-        .collect();
-    let sr_b: Vec<f64> = paired
-        .iter()
-        .map(|(_, y)| f64::from(u8::from(y.0)))
-        .collect();
-    let spl_a: Vec<f64> = paired.iter().map(|(x, _)| x.1).collect();
-    let spl_b: Vec<f64> = paired.iter().map(|(_, y)| y.1).collect();
-    let only_a = paired.iter().filter(|(x, y)| x.0 && !y.0).count();
-    let only_b = paired.iter().filter(|(x, y)| !x.0 && y.0).count();
-    let wins = |v: &[f64]| v.iter().filter(|x| **x > 0.5).count();
-    Ok(serde_json::json!({
-        "episodes_paired": n,
-        "episodes_unpaired": ra.len() + rb.len() - 2 * n,
-        "sr_a": wilson(wins(&sr_a), n),
-        "sr_b": wilson(wins(&sr_b), n),
-        "sr_difference": paired_difference(&sr_a, &sr_b),
-        "spl_difference": paired_difference(&spl_a, &spl_b),
-        "only_a_succeeded": only_a,
-        "only_b_succeeded": only_b,
-        "mcnemar_p": mcnemar_exact(only_a, only_b),
-    }))
+    Ok(serde_json::to_value(paired(
+        "A",
+        &rows(a)?,
+        "B",
+        &rows(b)?,
+    ))?)
 }
 
 #[cfg(test)]

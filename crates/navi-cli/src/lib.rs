@@ -7,5 +7,6 @@ pub mod cli;
 pub mod cluster;
 pub mod compare;
 pub mod health;
+pub mod live;
 pub mod missions;
 pub mod sweep;

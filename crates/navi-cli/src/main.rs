@@ -202,30 +202,20 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     }
     let cfg = navi_eval::sweep::agent_config(&backbone, &params)?;
     let progress = navi_eval::progress::Progress::new(ids.len());
-    let live = !json && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let results = {
-        let run = navi_eval::runner::run_many(
-            cluster.env.clone(),
-            cluster.eval.clone(),
-            cluster.services.clone(),
-            split,
-            &ids,
-            &cfg,
-            concurrency,
-            &progress,
-        );
-        tokio::pin!(run);
-        let mut tick = tokio::time::interval(std::time::Duration::from_secs(1));
-        loop {
-            tokio::select! {
-                r = &mut run => break r,
-                _ = tick.tick(), if live => eprint!("\r\x1b[2K{}", progress.line()),
-            }
-        }
-    };
-    if live {
-        eprintln!("\r\x1b[2K{}", progress.line());
-    }
+    let run = navi_eval::runner::run_many(
+        cluster.env.clone(),
+        cluster.eval.clone(),
+        cluster.services.clone(),
+        split,
+        &ids,
+        &cfg,
+        concurrency,
+        &progress,
+    );
+    let results = navi_cli::live::drawn(run, navi_cli::live::wanted(json), || async {
+        Some(progress.line())
+    })
+    .await;
     let summary = navi_eval::runner::summarise(&results);
     std::fs::create_dir_all(&report_dir)
         .with_context(|| format!("creating {}", report_dir.display()))?;

@@ -116,6 +116,14 @@ pub struct ReportArgs {
     /// Folder for report.json, report.md, report.html and results.jsonl.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Two arms of the sweep to compare episode by episode, `A,B`: each
+    /// `BACKBONE/CONFIGURATION`, or a backbone or configuration that names one arm.
+    #[arg(long, value_name = "A,B")]
+    pub compare: Option<String>,
+    /// Another sweep on the same episodes: every arm the two share, compared episode
+    /// by episode (this sweep minus the baseline).
+    #[arg(long, value_name = "SWEEP")]
+    pub baseline: Option<i64>,
     #[arg(long)]
     pub json: bool,
 }
@@ -351,7 +359,7 @@ pub async fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         cluster.services.clone(),
         WorkerConfig { sweep: id, ..cfg },
     )?;
-    let worker_report = worker.run(shutdown_signal()).await?;
+    let worker_report = run_drawn(worker, &store, id, args.json, shutdown_signal()).await?;
     let report = navi_eval::report::build(store.as_ref(), id).await?;
     let dir = args.report_dir.join(format!("sweep-{id}"));
     let files = write_report(&report, &dir)?;
@@ -404,7 +412,32 @@ async fn work_on(
         cluster.services.clone(),
         cfg,
     )?;
-    Ok(worker.run(shutdown).await?)
+    run_drawn(worker, store, sweep, args.json, shutdown).await
+}
+
+/// Runs `worker` on `sweep` with the sweep's live progress line on a terminal's
+/// stderr: its jobs as the store counts them (every worker's), the pace since this
+/// process joined, the success rate over the episodes this process ran.
+async fn run_drawn(
+    worker: Worker,
+    store: &std::sync::Arc<dyn navi_store::Store>,
+    sweep: i64,
+    json: bool,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<WorkerReport> {
+    let progress = std::sync::Arc::new(navi_eval::progress::Progress::new(0));
+    let worker = worker.with_progress(progress.clone());
+    let at_start = store.progress(sweep).await?;
+    let before = (at_start.done + at_start.failed) as usize;
+    let line = || async {
+        let p = store.progress(sweep).await.ok()?;
+        Some(format!(
+            "sweep {sweep}: {}",
+            progress.of_sweep(&p, before).line(progress.elapsed())
+        ))
+    };
+    let report = crate::live::drawn(worker.run(shutdown), crate::live::wanted(json), line).await;
+    Ok(report?)
 }
 
 /// The sweep a long-running worker takes next: the oldest with queued jobs, else the
@@ -535,6 +568,24 @@ pub async fn report(args: ReportArgs) -> anyhow::Result<()> {
         .await
         .with_context(|| format!("opening the store {}", shown(&args.store)))?;
     let report = navi_eval::report::build(store.as_ref(), args.sweep_id).await?;
+    let mut asked = Vec::new();
+    if let Some(spec) = &args.compare {
+        let (a, b) = spec
+            .split_once(',')
+            .context("--compare takes two arms, A,B")?;
+        asked.push(
+            navi_eval::compare::compare_arms(&report, a.trim(), b.trim())
+                .map_err(anyhow::Error::msg)?,
+        );
+    }
+    if let Some(base) = args.baseline {
+        let baseline = navi_eval::report::build(store.as_ref(), base)
+            .await
+            .with_context(|| format!("the baseline sweep {base}"))?;
+        asked.extend(
+            navi_eval::compare::against_baseline(&report, &baseline).map_err(anyhow::Error::msg)?,
+        );
+    }
     let dir = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!(".navi/reports/sweep-{}", args.sweep_id)));
@@ -546,11 +597,15 @@ pub async fn report(args: ReportArgs) -> anyhow::Result<()> {
                 "sweep_id": args.sweep_id,
                 "progress": report.progress,
                 "table": report.table,
+                "compared": asked,
                 "files": files,
             }))?
         );
     } else {
         print!("{}", table_text(&report));
+        for p in &asked {
+            println!("{}", p.line());
+        }
         for f in &files {
             println!("{}", f.display());
         }
@@ -589,6 +644,54 @@ struct Tables {
     results: (Vec<&'static str>, Vec<Vec<String>>),
     latency: (Vec<&'static str>, Vec<Vec<String>>),
     episodes: (Vec<&'static str>, Vec<Vec<String>>),
+    comparisons: (Vec<&'static str>, Vec<Vec<String>>),
+}
+
+/// Header and rows of a table of paired comparisons.
+pub fn paired_table(pairs: &[navi_eval::compare::Paired]) -> (Vec<&'static str>, Vec<Vec<String>>) {
+    let points = |i: &navi_eval::stats::Interval| {
+        format!(
+            "{:+.1} [{:+.1}, {:+.1}]",
+            i.value * 100.0,
+            i.lo * 100.0,
+            i.hi * 100.0
+        )
+    };
+    let rows = pairs
+        .iter()
+        .map(|p| {
+            vec![
+                p.a.clone(),
+                p.b.clone(),
+                p.episodes_paired.to_string(),
+                p.episodes_unpaired.to_string(),
+                p.sr_a.show(true),
+                p.sr_b.show(true),
+                points(&p.sr_difference),
+                format!("{:.3}", p.mcnemar_p),
+                format!(
+                    "{:+.3} [{:+.3}, {:+.3}]",
+                    p.spl_difference.value, p.spl_difference.lo, p.spl_difference.hi
+                ),
+                format!("{} / {}", p.only_a_succeeded, p.only_b_succeeded),
+            ]
+        })
+        .collect();
+    (
+        vec![
+            "A",
+            "B",
+            "paired",
+            "unpaired",
+            "SR A % [95 %]",
+            "SR B % [95 %]",
+            "SR A - B points [95 %]",
+            "McNemar p",
+            "SPL A - B [95 %]",
+            "only A / only B",
+        ],
+        rows,
+    )
 }
 
 fn tables(r: &SweepReport) -> Tables {
@@ -735,6 +838,7 @@ fn tables(r: &SweepReport) -> Tables {
             ],
             episodes,
         ),
+        comparisons: paired_table(&r.comparisons),
     }
 }
 
@@ -789,7 +893,7 @@ pub fn markdown(r: &SweepReport) -> String {
          errored one counting as a failure; 95 % intervals (Wilson for SR and OSR, \
          bootstrap over episodes for NE and SPL); NE in metres. \"lost as\": where each \
          failed episode went (never_near, near_no_stop, stopped_early, \
-         stopped_wrong_place, out_of_actions, error).\n\n## Per backbone and configuration\n\n{res}\n## Latency per component\n\n\
+         stopped_wrong_place, out_of_actions, error).\n\n## Per backbone and configuration\n\n{res}\n         ## Paired comparisons\n\nEvery two arms that differ in one factor, on the          episodes both ran: the SR and SPL differences (A - B) with 95 % bootstrap          intervals over episodes, and the exact McNemar test of the SR difference.\n\n{cmp}\n## Latency per component\n\n\
          `vlm`: reasoning calls by kind (the service's measured latency); `phase`: cycle \
          phases the loop timed; `episode`: whole episodes.\n\n{lat}\n## Episodes\n\n{eps}",
         id = r.sweep.id,
@@ -800,6 +904,7 @@ pub fn markdown(r: &SweepReport) -> String {
         running = p.running,
         queued = p.queued,
         res = md_table(&t.results.0, &t.results.1),
+        cmp = md_table(&t.comparisons.0, &t.comparisons.1),
         lat = md_table(&t.latency.0, &t.latency.1),
         eps = md_table(&t.episodes.0, &t.episodes.1),
     )
@@ -843,7 +948,9 @@ pub fn html(r: &SweepReport) -> String {
          </style></head><body><h1>Sweep {id}: {label}</h1>\
          <p>Created {created}. Jobs: {done} done, {failed} failed, {running} running, \
          {queued} queued.</p><h2>Per backbone and configuration</h2>{res}\
-         <h2>Latency per component</h2>{lat}<h2>Episodes</h2>{eps}</body></html>\n",
+         <h2>Paired comparisons</h2><p>Arms that differ in one factor, on the episodes \
+         both ran: differences A - B with 95 % bootstrap intervals, exact McNemar test \
+         for SR.</p>{cmp}<h2>Latency per component</h2>{lat}<h2>Episodes</h2>{eps}</body></html>\n",
         id = r.sweep.id,
         label = esc(&r.sweep.label),
         created = esc(&r.sweep.created_at.to_rfc3339()),
@@ -852,6 +959,7 @@ pub fn html(r: &SweepReport) -> String {
         running = p.running,
         queued = p.queued,
         res = html_table(&t.results.0, &t.results.1),
+        cmp = html_table(&t.comparisons.0, &t.comparisons.1),
         lat = html_table(&t.latency.0, &t.latency.1),
         eps = html_table(&t.episodes.0, &t.episodes.1),
     )

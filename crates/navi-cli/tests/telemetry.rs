@@ -116,6 +116,17 @@ fn navi_run_exits_non_zero_when_an_episode_errors() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// What `cmd` writes when run under a pseudo-terminal (util-linux `script`), where
+/// its stderr is a terminal.
+fn on_a_terminal(cmd: &str) -> String {
+    let out = without_navi_env(Command::new("script"))
+        .args(["-qec", cmd, "/dev/null"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("script (util-linux)");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 #[test]
 fn navi_run_shows_live_progress_on_a_terminal() {
     // Under a pseudo-terminal (util-linux `script`), stderr is a terminal: the
@@ -126,14 +137,29 @@ fn navi_run_shows_live_progress_on_a_terminal() {
         env!("CARGO_BIN_EXE_navi"),
         dir.display()
     );
-    let out = without_navi_env(Command::new("script"))
-        .args(["-qec", &cmd, "/dev/null"])
-        .stdin(Stdio::null())
-        .output()
-        .expect("script (util-linux)");
-    let tty = String::from_utf8_lossy(&out.stdout);
+    let tty = on_a_terminal(&cmd);
     assert!(
         tty.contains("1/1 done, 0 running, 1 failed") && tty.contains("ETA"),
+        "{tty}"
+    );
+    assert!(tty.contains("SR so far 0.0 %"), "{tty}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn navi_sweep_shows_the_sweeps_live_progress_on_a_terminal() {
+    let dir = std::env::temp_dir().join(format!("navi-sweep-progress-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    let cmd = format!(
+        "{} sweep --store sqlite://{}/navi.db --backbones no-such-backbone --hops 1 --limit 2 --workers 1 --report-dir {}",
+        env!("CARGO_BIN_EXE_navi"),
+        dir.display(),
+        dir.display()
+    );
+    let tty = on_a_terminal(&cmd);
+    assert!(
+        tty.contains("sweep 1: 2/2 done, 0 running, 2 failed") && tty.contains("ETA"),
         "{tty}"
     );
     assert!(tty.contains("SR so far 0.0 %"), "{tty}");

@@ -12,7 +12,8 @@
 //!   metrics and files the episode under the failure ladder.
 //! - [`sweep`]: sweeps as durable jobs in the store and the [`sweep::Worker`] that
 //!   runs them through the runner; [`report`]: a sweep's tables from the store;
-//!   [`stats`]: the failure ladder, 95 % intervals and paired tests.
+//!   [`stats`]: the failure ladder, 95 % intervals and paired tests; [`compare`]:
+//!   arms of one sweep or of two compared episode by episode.
 //! - [`localnav`], [`place`], [`perception`]: the simulator evaluations and
 //!   benchmarks of those services (privileged data chooses targets and measures
 //!   outcomes; the services receive RGB only). [`decompose`]: the decomposition
@@ -20,6 +21,7 @@
 //! - [`conformance`]: the contract suite an environment adapter runs
 //!   (`navi conformance --environment URL`).
 
+pub mod compare;
 pub mod conformance;
 pub mod decompose;
 pub mod localnav;

@@ -12,6 +12,8 @@ pub struct SweepReport {
     pub table: Vec<TableRow>,
     pub latency: Vec<LatencyRow>,
     pub episodes: Vec<EpisodeRow>,
+    /// Every pair of arms that differ in one factor, compared episode by episode.
+    pub comparisons: Vec<crate::compare::Paired>,
 }
 
 /// Means over every episode of one backbone x configuration, an errored one counting
@@ -434,21 +436,30 @@ pub fn assemble(
                 .unwrap_or(serde_json::Value::Null),
         })
         .collect();
-    SweepReport {
+    let mut report = SweepReport {
         sweep,
         progress,
         table,
         latency,
         episodes,
-    }
+        comparisons: Vec::new(),
+    };
+    report.comparisons = crate::compare::one_factor_pairs(&report);
+    report
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use navi_store::{EpisodeMetrics, Job, JobSpec, JobStatus};
 
-    fn result(id: i64, backbone: &str, hops: u32, success: bool, ne_m: f64) -> ResultRow {
+    pub(crate) fn result(
+        id: i64,
+        backbone: &str,
+        hops: u32,
+        success: bool,
+        ne_m: f64,
+    ) -> ResultRow {
         ResultRow {
             job: Job {
                 id,

@@ -9,6 +9,7 @@
 //! [`CycleSink`](navi_orchestrator::record::CycleSink) and, on resume, its own
 //! committed records back.
 
+use crate::progress::Progress;
 use crate::runner::{self, EpisodeResult};
 use navi_orchestrator::agent::{AgentConfig, Services};
 use navi_orchestrator::record::{StoreSink, StoredCycleError, cycle_record};
@@ -247,7 +248,11 @@ pub struct WorkerReport {
 }
 
 enum JobEnd {
-    Completed { resumed: bool },
+    Completed {
+        resumed: bool,
+        success: bool,
+        errored: bool,
+    },
     AlreadyRecorded,
     Lost,
     Released,
@@ -261,9 +266,17 @@ pub struct Worker {
     eval: EvaluatorClient<Channel>,
     services: Services,
     cfg: WorkerConfig,
+    /// This worker's episodes as they start and finish.
+    progress: Arc<Progress>,
 }
 
 impl Worker {
+    /// Reports this worker's episodes to `progress` (a live line, say).
+    pub fn with_progress(mut self, progress: Arc<Progress>) -> Self {
+        self.progress = progress;
+        self
+    }
+
     pub fn new(
         store: Arc<dyn Store>,
         env: EnvironmentClient<Channel>,
@@ -278,6 +291,7 @@ impl Worker {
             eval,
             services,
             cfg,
+            progress: Arc::new(Progress::new(0)),
         })
     }
 
@@ -293,6 +307,8 @@ impl Worker {
         };
         let mut tasks = tokio::task::JoinSet::new();
         let mut leases: HashMap<tokio::task::Id, Lease> = HashMap::new();
+        let at_start = self.store.progress(self.cfg.sweep).await?;
+        let done_before = (at_start.done + at_start.failed) as usize;
         tokio::pin!(shutdown);
         loop {
             // Fill the free slots.
@@ -305,6 +321,7 @@ impl Worker {
                     break;
                 };
                 report.claimed += 1;
+                self.progress.started_one();
                 tracing::info!(
                     worker = %self.cfg.worker_id,
                     job_id = claim.job.id,
@@ -318,6 +335,11 @@ impl Worker {
             }
             let progress = self.store.progress(self.cfg.sweep).await?;
             navi_orchestrator::metrics::jobs(&progress);
+            let pace = self.progress.of_sweep(&progress, done_before);
+            navi_orchestrator::metrics::sweep_pace(
+                pace.per_minute(self.progress.elapsed()),
+                pace.eta(self.progress.elapsed()),
+            );
             if tasks.is_empty() && progress.finished() {
                 return Ok(report);
             }
@@ -326,18 +348,24 @@ impl Worker {
                     match done {
                         Ok((id, end)) => {
                             leases.remove(&id);
+                            let completed = matches!(end, JobEnd::Completed { .. });
                             match end {
-                                JobEnd::Completed { resumed } => {
+                                JobEnd::Completed { resumed, success, errored } => {
                                     report.completed += 1;
                                     report.resumed += u32::from(resumed);
+                                    self.progress.finished_one(success, errored);
                                 }
                                 JobEnd::AlreadyRecorded => report.already_recorded += 1,
                                 JobEnd::Lost => report.lost += 1,
                                 JobEnd::Released => report.released += 1,
                             }
+                            if !completed {
+                                self.progress.abandoned_one();
+                            }
                         }
                         Err(e) => {
                             // A panicking job: give it back so that it is retried.
+                            self.progress.abandoned_one();
                             if let Some(lease) = leases.remove(&e.id()) {
                                 tracing::error!(job_id = lease.job_id, error = %e, "job task failed");
                                 if let Err(e) = self.store.release(&lease, &format!("worker task failed: {e}")).await {
@@ -462,7 +490,11 @@ impl Worker {
                         error = run.result.error.as_deref().unwrap_or(""),
                         "completed"
                     );
-                    JobEnd::Completed { resumed }
+                    JobEnd::Completed {
+                        resumed,
+                        success: run.result.success && run.result.error.is_none(),
+                        errored: run.result.error.is_some(),
+                    }
                 }
                 Completion::AlreadyRecorded => JobEnd::AlreadyRecorded,
             },

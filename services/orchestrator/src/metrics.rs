@@ -31,6 +31,8 @@ pub struct OrchestratorMetrics {
     pub episode_seconds: Family<OutcomeLabel, Histogram, fn() -> Histogram>,
     pub jobs: Family<StateLabel, Gauge>,
     pub retries: Family<RpcLabel, Counter>,
+    pub per_minute: Gauge<f64, std::sync::atomic::AtomicU64>,
+    pub eta_seconds: Gauge,
 }
 
 pub fn metrics() -> &'static OrchestratorMetrics {
@@ -42,6 +44,8 @@ pub fn metrics() -> &'static OrchestratorMetrics {
             episode_seconds: latency_family(),
             jobs: Family::default(),
             retries: Family::default(),
+            per_minute: Gauge::default(),
+            eta_seconds: Gauge::default(),
         };
         register(
             "navi_episodes_running",
@@ -62,6 +66,16 @@ pub fn metrics() -> &'static OrchestratorMetrics {
             "navi_sweep_jobs",
             "jobs of the sweep this worker serves, by state (queued, running, done, failed)",
             m.jobs.clone(),
+        );
+        register(
+            "navi_sweep_episodes_per_minute",
+            "episodes of the sweep finished a minute since this worker joined it",
+            m.per_minute.clone(),
+        );
+        register(
+            "navi_sweep_eta_seconds",
+            "time the sweep's remaining jobs take at that pace (-1 before the first)",
+            m.eta_seconds.clone(),
         );
         register(
             "navi_agent_call_retries",
@@ -93,6 +107,14 @@ pub fn finished(outcome: &'static str, seconds: f64) {
     let l = OutcomeLabel { outcome };
     m.finished.get_or_create(&l).inc();
     m.episode_seconds.get_or_create(&l).observe(seconds);
+}
+
+/// The sweep's pace as the worker sees it: episodes a minute and the time left.
+pub fn sweep_pace(per_minute: f64, eta: Option<std::time::Duration>) {
+    let m = metrics();
+    m.per_minute.set(per_minute);
+    m.eta_seconds
+        .set(eta.map_or(-1, |d| i64::try_from(d.as_secs()).unwrap_or(i64::MAX)));
 }
 
 /// A call of the loop tried again (`agent::ports::CallPolicy`).
