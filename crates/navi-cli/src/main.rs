@@ -168,6 +168,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     };
     world.apply(&mut sim);
     let started = std::time::Instant::now();
+    let cpu_start = navi_eval::profile::Start::now();
     let mut cluster = cluster::Cluster::start_with(
         cluster::ClusterOptions {
             sim,
@@ -217,6 +218,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     })
     .await;
     let summary = navi_eval::runner::summarise(&results);
+    let cpu = cpu_start.profile(results.len());
     std::fs::create_dir_all(&report_dir)
         .with_context(|| format!("creating {}", report_dir.display()))?;
     let stamp = std::time::SystemTime::now()
@@ -232,6 +234,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
         "config": cfg,
         "summary": summary,
         "wall_time_s": started.elapsed().as_secs_f64(),
+        "cpu": cpu,
         "episodes": results,
     });
     std::fs::write(&report_path, serde_json::to_string_pretty(&report)?)
@@ -254,7 +257,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "sr": summary.sr, "osr": summary.osr, "ne": summary.ne, "spl": summary.spl,
-                "summary": summary, "report": report_path, "episodes": results,
+                "summary": summary, "cpu": cpu, "report": report_path, "episodes": results,
             }))?
         );
     } else {
@@ -304,6 +307,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        print!("{}", cpu.text());
         println!("report: {}", report_path.display());
     }
     // An errored episode is a failure in every mean above, and the run is not a

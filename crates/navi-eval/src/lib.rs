@@ -27,6 +27,7 @@ pub mod decompose;
 pub mod localnav;
 pub mod perception;
 pub mod place;
+pub mod profile;
 pub mod progress;
 pub mod report;
 pub mod runner;

@@ -7,6 +7,7 @@
 //! It must never hold domain logic: a service's behaviour lives in its own crate.
 
 pub mod config;
+pub mod cpu;
 pub mod error;
 pub mod metrics;
 pub mod runner;

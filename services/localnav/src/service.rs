@@ -365,7 +365,9 @@ async fn next_response(mut st: StreamState) -> Option<(Item, StreamState)> {
             let inner = st.inner.clone();
             let started = Instant::now();
             let res = blocking(&st.inner, move || {
-                begin(req, &inner.cfg, inner.vint.as_ref())
+                navi_service::cpu::metered("localnav.begin", || {
+                    begin(req, &inner.cfg, inner.vint.as_ref())
+                })
             })
             .await;
             match res.and_then(|r| r) {
@@ -448,7 +450,9 @@ async fn next_response(mut st: StreamState) -> Option<(Item, StreamState)> {
             let limits = st.inner.cfg.image_limits;
             let step_started = Instant::now();
             let res = blocking(&st.inner, move || {
-                let r = advance(&mut session, frame, &limits);
+                let r = navi_service::cpu::metered("localnav.track", || {
+                    advance(&mut session, frame, &limits)
+                });
                 (session, r)
             })
             .await;

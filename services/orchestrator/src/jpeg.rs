@@ -35,6 +35,10 @@ fn rgb_of(img: &v1::Image) -> Option<Vec<u8>> {
 
 /// The frame as JPEG; `None` for a frame that does not decode.
 pub fn jpeg_of(img: &v1::Image) -> Option<Vec<u8>> {
+    navi_service::cpu::metered("orchestrator.jpeg", || encode_jpeg(img))
+}
+
+fn encode_jpeg(img: &v1::Image) -> Option<Vec<u8>> {
     if img.encoding == v1::ImageEncoding::Jpeg as i32 {
         return Some(img.data.clone());
     }

@@ -167,15 +167,17 @@ impl PerceptionService {
         self.check_images(&images)?;
         let limits = self.cfg.image_limits;
         self.blocking(move || {
-            let decoded = images
-                .iter()
-                .enumerate()
-                .map(|(i, img)| {
-                    navi_vision::decode(img, &limits)
-                        .map_err(|e| PerceptionError::image(format!("images[{i}]"), e))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            f(&decoded)
+            let decoded = navi_service::cpu::metered("perception.decode", || {
+                images
+                    .iter()
+                    .enumerate()
+                    .map(|(i, img)| {
+                        navi_vision::decode(img, &limits)
+                            .map_err(|e| PerceptionError::image(format!("images[{i}]"), e))
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+            })?;
+            navi_service::cpu::metered("perception.model", || f(&decoded))
         })
         .await
     }

@@ -154,8 +154,12 @@ impl PlaceService {
         let backend = self.descriptor.backend().to_string();
         let key = {
             let scan = scan.clone();
-            self.blocking(move || Ok(visit::content_hash(&scan, &backend)))
-                .await?
+            self.blocking(move || {
+                Ok(navi_service::cpu::metered("place.hash", || {
+                    visit::content_hash(&scan, &backend)
+                }))
+            })
+            .await?
         };
         if let Some(bytes) = self.cache.get(&key).await {
             match Visit::decode_cached(&bytes, &self.limits) {
@@ -175,9 +179,11 @@ impl PlaceService {
         let hash = key.clone();
         let mut v = self
             .blocking(move || {
-                let images = visit::decode_scan(&scan, &limits)?;
-                let yaws: Vec<f64> = scan.views.iter().map(|v| v.yaw_in_scan_deg).collect();
-                visit::describe_views(&images, &yaws, descriptor.as_ref(), &orb, hash)
+                navi_service::cpu::metered("place.build_visit", || {
+                    let images = visit::decode_scan(&scan, &limits)?;
+                    let yaws: Vec<f64> = scan.views.iter().map(|v| v.yaw_in_scan_deg).collect();
+                    visit::describe_views(&images, &yaws, descriptor.as_ref(), &orb, hash)
+                })
             })
             .await?;
         self.cache.set(&key, &v.encode_cached()).await;
@@ -238,8 +244,12 @@ impl PlaceService {
             }
         }
         let t = self.cfg.thresholds;
-        self.blocking(move || associate::associate(&visit, &candidates, &t))
-            .await
+        self.blocking(move || {
+            navi_service::cpu::metered("place.associate", || {
+                associate::associate(&visit, &candidates, &t)
+            })
+        })
+        .await
     }
 
     /// MatchView: the current frame against an edge's keyframes.

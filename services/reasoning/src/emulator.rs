@@ -464,9 +464,13 @@ async fn chat_completions(State(s): State<Arc<Emulator>>, body: Bytes) -> Respon
     s.requests.fetch_add(1, Ordering::SeqCst);
     s.completions.fetch_add(1, Ordering::SeqCst);
     // bodies carry base64 images (up to the body limit): parse off the runtime
-    let parsed = tokio::task::spawn_blocking(move || serde_json::from_slice::<ChatRequest>(&body))
-        .await
-        .map_err(|e| e.to_string());
+    let parsed = tokio::task::spawn_blocking(move || {
+        navi_service::cpu::metered("emulator.parse", || {
+            serde_json::from_slice::<ChatRequest>(&body)
+        })
+    })
+    .await
+    .map_err(|e| e.to_string());
     let req: ChatRequest = match parsed {
         Ok(Ok(r)) => r,
         Err(e) => {
@@ -734,9 +738,10 @@ fn view_of(label: &str, url: &str) -> Option<View> {
         .ok()?;
     let size = label.split(", ").nth(1)?.split(' ').next()?;
     let (w, h) = size.split_once('x')?;
-    let bytes = base64::engine::general_purpose::STANDARD
-        .decode(data)
-        .ok()?;
+    let bytes = navi_service::cpu::metered("emulator.base64", || {
+        base64::engine::general_purpose::STANDARD.decode(data)
+    })
+    .ok()?;
     Some(View {
         image: EncodedImage {
             encoding,

@@ -650,25 +650,27 @@ async fn encode_images(images: Vec<LabelledImage>) -> Result<Vec<EncodedPart>, R
         return Ok(Vec::new());
     }
     tokio::task::spawn_blocking(move || {
-        images
-            .into_iter()
-            .map(|li| {
-                let (mime, bytes) = match li.image.encoding {
-                    ImageEncoding::Jpeg => ("image/jpeg", li.image.data),
-                    ImageEncoding::Png => ("image/png", li.image.data),
-                    ImageEncoding::RawRgb8 => ("image/png", png_of(&li.image)?),
-                };
-                let data_url = format!(
-                    "data:{mime};base64,{}",
-                    base64::engine::general_purpose::STANDARD.encode(&bytes)
-                );
-                Ok(EncodedPart {
-                    label: li.label,
-                    data_url,
-                    sha256_hex: hex::encode(Sha256::digest(&bytes)),
+        navi_service::cpu::metered("reasoning.encode_images", || {
+            images
+                .into_iter()
+                .map(|li| {
+                    let (mime, bytes) = match li.image.encoding {
+                        ImageEncoding::Jpeg => ("image/jpeg", li.image.data),
+                        ImageEncoding::Png => ("image/png", li.image.data),
+                        ImageEncoding::RawRgb8 => ("image/png", png_of(&li.image)?),
+                    };
+                    let data_url = format!(
+                        "data:{mime};base64,{}",
+                        base64::engine::general_purpose::STANDARD.encode(&bytes)
+                    );
+                    Ok(EncodedPart {
+                        label: li.label,
+                        data_url,
+                        sha256_hex: hex::encode(Sha256::digest(&bytes)),
+                    })
                 })
-            })
-            .collect::<Result<Vec<_>, ReasoningError>>()
+                .collect::<Result<Vec<_>, ReasoningError>>()
+        })
     })
     .await
     .map_err(|e| ReasoningError::Image(format!("encoder task failed: {e}")))?
@@ -679,6 +681,10 @@ fn png_of(img: &EncodedImage) -> Result<Vec<u8>, ReasoningError> {
     let mut enc = png::Encoder::new(&mut out, img.width, img.height);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
+    // Lossless either way; the default (balanced) deflate made encoding the views
+    // 30 % of a run's CPU (docs/benchmarks.md, "CPU by component"), fast deflate
+    // costs a fraction of it for a slightly larger payload.
+    enc.set_compression(png::Compression::Fast);
     let mut w = enc
         .write_header()
         .map_err(|e| ReasoningError::Image(e.to_string()))?;

@@ -421,18 +421,21 @@ impl Environment for Sim {
         };
         let (rgb, taken, remaining, over) = self
             .with_session(&req.session_id, move |s| {
-                s.step(action)?;
-                Ok((
-                    s.render_rgb(),
-                    s.actions_taken(),
-                    s.actions_remaining(),
-                    s.is_over(),
-                ))
+                navi_service::cpu::metered("sim.step_render", || {
+                    s.step(action)?;
+                    Ok((
+                        s.render_rgb(),
+                        s.actions_taken(),
+                        s.actions_remaining(),
+                        s.is_over(),
+                    ))
+                })
             })
             .await?;
+        let rgb = navi_service::cpu::metered("sim.encode", || self.encode(rgb))?;
         Ok(Response::new(v1::StepResponse {
             observation: Some(v1::Observation {
-                rgb: Some(self.encode(rgb)?),
+                rgb: Some(rgb),
                 actions_taken: taken,
                 actions_remaining: remaining,
                 episode_over: over,

@@ -57,6 +57,18 @@ pub(super) async fn visit(
     Ok((assoc, visit))
 }
 
+/// Whether Associate's answer is Same or Ambiguous with `anchor` and no other.
+pub(super) fn names_only(assoc: &v1::AssociateResponse, anchor: &AnchorId) -> bool {
+    use v1::associate_response::Decision;
+    match &assoc.decision {
+        Some(Decision::Same(s)) => s.anchor_id == anchor.0,
+        Some(Decision::Ambiguous(a)) => {
+            !a.anchor_ids.is_empty() && a.anchor_ids.iter().all(|id| *id == anchor.0)
+        }
+        _ => false,
+    }
+}
+
 /// Places the visit in the graph: the anchor it is (SAME), a new anchor (NEW), or a
 /// new anchor marked never to serve as a backtrack target (AMBIGUOUS).
 fn place_in_graph(

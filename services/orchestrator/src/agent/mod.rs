@@ -176,6 +176,16 @@ pub struct AgentConfig {
     /// A room exit followed by a room entry completes in the entered room
     /// (`plan::fold_exits`).
     pub fold_exits: bool,
+    /// A sub-goal's direction word steers only its first move: once a segment under
+    /// it has moved the body, its later selections rank as if it said nothing of a
+    /// direction. The word is relative to where the sub-goal began; read again at
+    /// every stop, "left" turns the body left at each one, in a circle.
+    pub direction_once: bool,
+    /// A stop reached by a segment of at least this many forward steps is not the
+    /// anchor the segment left: Associate's Same or Ambiguous naming only that
+    /// anchor is taken as New (the executed edge is the evidence; a room looks
+    /// alike a few metres on). 0: Associate's answer stands.
+    pub moved_is_new: u32,
 }
 
 impl Default for AgentConfig {
@@ -197,6 +207,8 @@ impl Default for AgentConfig {
             stop_on_budget: true,
             approach_terminal: true,
             fold_exits: true,
+            direction_once: false,
+            moved_is_new: 0,
         }
     }
 }
@@ -374,6 +386,9 @@ struct LoopState {
     goal_cycles: u32,
     /// The six views of the stop the body is at.
     scan: v1::Scan,
+    /// The sub-goal (index into `sub_goals`) whose direction a segment has already
+    /// walked (`AgentConfig::direction_once`).
+    walked: Option<usize>,
 }
 
 /// Whether the loop goes on after a cycle.
@@ -431,6 +446,7 @@ impl<'a, 'p> Episode<'a, 'p> {
                 cycle: 0,
                 goal_cycles: 0,
                 scan: v1::Scan::default(),
+                walked: None,
             },
         }
     }
@@ -460,16 +476,41 @@ impl<'a, 'p> Episode<'a, 'p> {
     /// Scans the stop the body is at (its turns count as scan spend) and places the
     /// visit in the graph: the anchor it is and how it associated.
     async fn scan_and_place(&mut self) -> Result<(AnchorId, v1::AssociationKind), AgentError> {
+        self.scan_and_place_after(None).await
+    }
+
+    /// [`Self::scan_and_place`] at the end of a motion: `left` is the anchor the
+    /// motion started at and the forward steps it took
+    /// (`AgentConfig::moved_is_new`).
+    async fn scan_and_place_after(
+        &mut self,
+        left: Option<(&AnchorId, u32)>,
+    ) -> Result<(AnchorId, v1::AssociationKind), AgentError> {
         let c0 = self.body.count;
         self.st.scan = scan(&mut self.body, &mut self.heading).await?;
         self.out.spend.scan += self.body.count - c0;
-        let (assoc, v) = visit(
+        let (mut assoc, v) = visit(
             &mut self.ports,
             &mut self.mem.graph,
             &self.st.scan,
             self.cfg.graph,
         )
         .await?;
+        if let Some((from, steps)) = left
+            && self.cfg.moved_is_new > 0
+            && steps >= self.cfg.moved_is_new
+            && memory::names_only(&assoc, from)
+        {
+            self.mem.log.decide(
+                "associate",
+                "new: walked away",
+                format!(
+                    "{steps} forward steps from {}, which Associate named",
+                    from.0
+                ),
+            );
+            assoc.decision = Some(v1::associate_response::Decision::NewPlace(v1::NewPlace {}));
+        }
         Ok(self.mem.place(&assoc, v, &self.st.scan))
     }
 
@@ -537,11 +578,14 @@ impl<'a, 'p> Episode<'a, 'p> {
                 .stop_on_budget("too few actions left to face a view and move")
                 .await;
         }
-        let sel = self.select(&sub_goal).await?;
+        let sel = self.select(&self.steering(&sub_goal)).await?;
         if self.body.episode_over() {
             return Ok(Flow::End);
         }
         let seg = self.segment(&sub_goal, &sel).await?;
+        if !seg.moved.is_empty() {
+            self.st.walked = Some(self.st.g);
+        }
         if self.body.episode_over() {
             return Ok(Flow::End);
         }
@@ -567,6 +611,16 @@ impl<'a, 'p> Episode<'a, 'p> {
         };
         self.commit().await?;
         Ok(if stop { Flow::End } else { Flow::Continue })
+    }
+
+    /// The sub-goal as the selection reads it: with its direction word dropped once
+    /// a segment under it has moved the body (`AgentConfig::direction_once`).
+    fn steering(&self, sub_goal: &v1::SubGoal) -> v1::SubGoal {
+        let mut g = sub_goal.clone();
+        if self.cfg.direction_once && self.st.walked == Some(self.st.g) {
+            g.direction = v1::Direction::None as i32;
+        }
+        g
     }
 
     /// On the terminal sub-goal, whether the budget can no longer pay for `need`
@@ -688,7 +742,12 @@ impl<'a, 'p> Episode<'a, 'p> {
     ) -> Result<(AnchorId, v1::AssociationKind), AgentError> {
         let from = self.st.here.clone();
         let t = Instant::now();
-        let (to, kind) = self.scan_and_place().await?;
+        let forward = seg
+            .moved
+            .iter()
+            .filter(|a| **a == Action::MoveForward)
+            .count() as u32;
+        let (to, kind) = self.scan_and_place_after(Some((&from, forward))).await?;
         if seg.arrived {
             self.mem
                 .log

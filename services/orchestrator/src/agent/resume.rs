@@ -27,6 +27,9 @@ struct Snapshot {
     /// index in the graph, view chosen at its start), oldest first.
     #[serde(default)]
     branch: Vec<(usize, u32)>,
+    /// The sub-goal whose direction a segment has walked.
+    #[serde(default)]
+    walked: Option<usize>,
 }
 
 fn b64(bytes: &[u8]) -> String {
@@ -70,6 +73,7 @@ impl Episode<'_, '_> {
             rejected,
             outcome: self.out.clone(),
             branch: st.branch.clone(),
+            walked: st.walked,
         };
         let record = CycleRecord {
             cycle: st.cycle,
@@ -108,6 +112,7 @@ impl Episode<'_, '_> {
         self.st.here = AnchorId(snap.here);
         self.st.history = snap.history;
         self.st.branch = snap.branch;
+        self.st.walked = snap.walked;
         self.st.cycle = records.last().map(|r| r.cycle).unwrap_or(0);
         self.out.resumed += 1;
         self.body.take();

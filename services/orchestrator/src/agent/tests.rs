@@ -74,6 +74,11 @@ struct Reasoning {
     verifies: u32,
     /// The plan Decompose answers; empty: walk down the hall, stop at the door.
     plan: Vec<v1::SubGoal>,
+    /// The direction of every RankViews request, in order.
+    ranked: Vec<i32>,
+    /// Steps along at which each sub-goal (by index) commits; empty: 3 for
+    /// sub-goal 0, 6 for the rest.
+    needed: Vec<u8>,
 }
 
 fn steps_in(scan: &Option<v1::Scan>) -> u8 {
@@ -120,6 +125,8 @@ impl ReasoningPort for Reasoning {
         &mut self,
         r: v1::RankViewsRequest,
     ) -> Result<v1::RankViewsResponse, tonic::Status> {
+        self.ranked
+            .push(r.sub_goal.as_ref().map(|g| g.direction).unwrap_or(-1));
         let views = r.scan.map(|s| s.views.len()).unwrap_or(0) as u32;
         Ok(v1::RankViewsResponse {
             ranked: (0..views)
@@ -143,7 +150,9 @@ impl ReasoningPort for Reasoning {
         r: v1::VerifyProgressRequest,
     ) -> Result<v1::VerifyProgressResponse, tonic::Status> {
         self.verifies += 1;
-        let needed = match r.sub_goal.as_ref().map(|g| g.index) {
+        let index = r.sub_goal.as_ref().map(|g| g.index);
+        let needed = match index {
+            Some(i) if (i as usize) < self.needed.len() => self.needed[i as usize],
             Some(0) => 3,
             _ => 6,
         };
@@ -283,16 +292,30 @@ async fn run_plan(
     cfg: &AgentConfig,
     plan: Vec<v1::SubGoal>,
 ) -> (Result<EpisodeOutcome, AgentError>, u32) {
-    let mut reasoning = Reasoning { verifies: 0, plan };
+    let mut reasoning = Reasoning {
+        plan,
+        ..Reasoning::default()
+    };
+    let out = run_reasoning(body, sink, resume, cfg, &mut reasoning).await;
+    (out, reasoning.verifies)
+}
+
+/// The loop with `reasoning` and the walking, place-less rest.
+async fn run_reasoning(
+    body: &mut Corridor,
+    sink: &mut Keep,
+    resume: &[CycleRecord],
+    cfg: &AgentConfig,
+    reasoning: &mut Reasoning,
+) -> Result<EpisodeOutcome, AgentError> {
     let (mut walk, mut places) = (Walk, Places);
     let ports = Ports {
-        reasoning: Box::new(&mut reasoning),
+        reasoning: Box::new(reasoning),
         localnav: Box::new(&mut walk),
         place: Box::new(&mut places),
         perception: None,
     };
-    let out = run_episode_on(body, ports, cfg, sink, resume).await;
-    (out, reasoning.verifies)
+    run_episode_on(body, ports, cfg, sink, resume).await
 }
 
 #[tokio::test]
@@ -472,4 +495,57 @@ async fn a_direction_is_walked_not_completed_where_the_last_sub_goal_was() {
         verifies, 4,
         "with the chain on, the turn is asked on the room's visit too"
     );
+}
+
+#[tokio::test]
+async fn a_direction_steers_the_first_move_of_its_sub_goal_only() {
+    // "Turn left down the hall" takes two segments (six steps); its second selection
+    // turns left again unless `direction_once`.
+    let goal = |index: u32, completion: v1::CompletionType, direction, terminal| v1::SubGoal {
+        index,
+        text: format!("sub-goal {index}"),
+        completion: completion as i32,
+        direction: direction as i32,
+        terminal,
+        // Something to walk along: not a bare turn, which the plan folds away.
+        entities: vec!["hall".into()],
+        ..Default::default()
+    };
+    let plan = vec![
+        goal(
+            1,
+            v1::CompletionType::DirectionFollow,
+            v1::Direction::Left,
+            false,
+        ),
+        goal(2, v1::CompletionType::PortalStop, v1::Direction::None, true),
+    ];
+    let ranked = |cfg: AgentConfig| {
+        let plan = plan.clone();
+        async move {
+            let mut reasoning = Reasoning {
+                plan,
+                needed: vec![6, 6],
+                ..Reasoning::default()
+            };
+            let mut body = Corridor::new(500);
+            let mut sink = Keep {
+                records: Arc::new(Mutex::new(Vec::new())),
+                fail_at: None,
+            };
+            let out = run_reasoning(&mut body, &mut sink, &[], &cfg, &mut reasoning).await;
+            let out = out.expect("episode");
+            assert!(out.stop_called, "{:?}", out.decisions);
+            (reasoning.ranked, out.decisions)
+        }
+    };
+    let (left, none) = (v1::Direction::Left as i32, v1::Direction::None as i32);
+    let (asked, decisions) = ranked(AgentConfig::default()).await;
+    assert_eq!(asked, vec![left, left], "off by default: {decisions:?}");
+    let cfg = AgentConfig {
+        direction_once: true,
+        ..AgentConfig::default()
+    };
+    let (asked, decisions) = ranked(cfg).await;
+    assert_eq!(asked, vec![left, none], "{decisions:?}");
 }

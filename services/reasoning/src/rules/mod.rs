@@ -8,7 +8,7 @@ pub mod decompose;
 /// Revision of navi-rules' answers. Bump it whenever a change can alter an answer:
 /// the VLM emulator's default model id carries it, and response-cache keys include
 /// the model id, so cached answers of older rules are never served for newer ones.
-pub const REVISION: u32 = 7;
+pub const REVISION: u32 = 8;
 
 /// The emulator's default model id, `navi-vlm-emulator-r<REVISION>`.
 pub fn emulator_model_id() -> String {
@@ -401,6 +401,10 @@ const STOP_AREA: f32 = 0.03;
 const DETECTED: f32 = 0.5;
 /// Share of the six views that must agree on the room.
 const ROOM_SHARE: f32 = 0.5;
+/// A room's own furniture places the body in it unless this share of the views
+/// agrees on another room: a stove seen from a hallway, through its doorway, is not
+/// the kitchen.
+const OTHER_ROOM_SHARE: f32 = 0.67;
 /// A stop target whose box reaches this low in a view stands within about 3 m of a
 /// camera 1.25 m above the floor with a 90 degree vertical field of view (the row
 /// 0.72 of the height is 24 degrees below the horizon): near enough to stop at
@@ -452,7 +456,11 @@ fn verify_from_evidence(
         .as_ref()
         .map(|(r, s)| format!("{r} ({:.0} % of views)", s * 100.0))
         .unwrap_or_else(|| "unknown".into());
-    let furnished = |r: &str| furnishing_views(r, evidence) >= FURNISHING_VIEWS;
+    let elsewhere = |r: &str| {
+        here.as_ref()
+            .is_some_and(|(h, s)| h != r && *s >= OTHER_ROOM_SHARE)
+    };
+    let furnished = |r: &str| furnishing_views(r, evidence) >= FURNISHING_VIEWS && !elsewhere(r);
     let in_room = |r: &str| {
         here.as_ref()
             .is_some_and(|(h, s)| h == r && *s >= ROOM_SHARE)
@@ -855,6 +863,16 @@ mod tests {
             v(&enter, AssociationKind::New, &furnished),
             Verdict::Intermediate,
             "one view with a bed is not enough"
+        );
+        // Five of six views agree on the hallway: the bed is seen through a doorway.
+        let mut seen_through =
+            room_views(&["hallway", "hallway", "hallway", "hallway", "hallway", ""]);
+        seen_through[0].objects = vec!["bed".into()];
+        seen_through[1].objects = vec!["wardrobe".into()];
+        assert_eq!(
+            v(&enter, AssociationKind::New, &seen_through),
+            Verdict::Intermediate,
+            "furniture seen from a room the views agree on is not the room"
         );
         let mut exit = enter.clone();
         exit.completion = CompletionType::RoomExit;
