@@ -237,7 +237,7 @@ services:
       NAVI_REASONING_BACKBONES: "emulator"
       NAVI_BACKBONE_EMULATOR_KIND: "openai"
       NAVI_BACKBONE_EMULATOR_BASE_URL: "http://vlm-emulator:8088/v1"
-      NAVI_BACKBONE_EMULATOR_MODEL: "navi-vlm-emulator-r7"
+      NAVI_BACKBONE_EMULATOR_MODEL: "navi-vlm-emulator-r8"
     expose:
       - "50056"
     healthcheck:

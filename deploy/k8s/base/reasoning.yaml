@@ -59,7 +59,7 @@ spec:
             - name: NAVI_BACKBONE_EMULATOR_BASE_URL
               value: "http://vlm-emulator:8088/v1"
             - name: NAVI_BACKBONE_EMULATOR_MODEL
-              value: "navi-vlm-emulator-r7"
+              value: "navi-vlm-emulator-r8"
           ports:
             - name: grpc
               containerPort: 50056
