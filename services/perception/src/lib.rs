@@ -15,6 +15,7 @@
 
 pub mod backend;
 pub mod config;
+mod decoded;
 mod error;
 pub mod grounding_dino;
 pub mod lexicon;

@@ -21,6 +21,8 @@ pub struct PerceptionService {
     cfg: PerceptionConfig,
     registry: Registry,
     pool: Arc<Semaphore>,
+    /// Compressed frames decoded lately.
+    decoded: Arc<crate::decoded::Decoded>,
 }
 
 impl PerceptionService {
@@ -69,6 +71,7 @@ impl PerceptionService {
         registry.get("")?;
         Ok(PerceptionService {
             pool: Arc::new(Semaphore::new(cfg.workers)),
+            decoded: Arc::default(),
             cfg,
             registry,
         })
@@ -166,13 +169,15 @@ impl PerceptionService {
     ) -> Result<T, PerceptionError> {
         self.check_images(&images)?;
         let limits = self.cfg.image_limits;
+        let cache = self.decoded.clone();
         self.blocking(move || {
             let decoded = navi_service::cpu::metered("perception.decode", || {
                 images
                     .iter()
                     .enumerate()
                     .map(|(i, img)| {
-                        navi_vision::decode(img, &limits)
+                        cache
+                            .get_or_decode(img, |img| navi_vision::decode(img, &limits))
                             .map_err(|e| PerceptionError::image(format!("images[{i}]"), e))
                     })
                     .collect::<Result<Vec<_>, _>>()
