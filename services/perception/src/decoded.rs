@@ -3,7 +3,9 @@
 //! floor) and again for the next call on the same scan, and a PNG or JPEG decode
 //! costs far more than recognising bytes already seen. Entries are matched on the
 //! whole encoded payload (a hash picks the candidate, the bytes must be equal), and
-//! the cache holds at most [`Decoded::CAPACITY`] frames; raw frames are not kept.
+//! the cache holds at most [`Decoded::CAPACITY`] frames and [`Decoded::BUDGET_BYTES`]
+//! of encoded and decoded bytes together; raw frames, and frames larger than an
+//! eighth of the budget, are not kept.
 
 use navi_domain::{EncodedImage, ImageEncoding, RgbImage};
 use std::collections::VecDeque;
@@ -14,6 +16,12 @@ struct Entry {
     hash: u64,
     encoded: Arc<EncodedImage>,
     rgb: Arc<RgbImage>,
+}
+
+impl Entry {
+    fn bytes(&self) -> usize {
+        self.encoded.data.len() + self.rgb.data.len()
+    }
 }
 
 #[derive(Default)]
@@ -31,8 +39,10 @@ fn hash_of(img: &EncodedImage) -> u64 {
 }
 
 impl Decoded {
-    /// Frames kept (a scan's six views a few times over; about 13 MB at 224 px).
+    /// Frames kept (a scan's six views a few times over; about 10 MB at 224 px).
     pub const CAPACITY: usize = 48;
+    /// Bytes kept, encoded and decoded together.
+    pub const BUDGET_BYTES: usize = 32 << 20;
 
     /// `img` decoded, by `decode` unless it was decoded lately.
     pub fn get_or_decode<E>(
@@ -50,15 +60,22 @@ impl Decoded {
             return Ok((*e.rgb).clone());
         }
         let rgb = decode(img)?;
-        if let Ok(mut recent) = self.recent.lock() {
-            if recent.len() >= Self::CAPACITY {
-                recent.pop_front();
+        let entry = Entry {
+            hash,
+            encoded: Arc::new(img.clone()),
+            rgb: Arc::new(rgb.clone()),
+        };
+        if entry.bytes() <= Self::BUDGET_BYTES / 8
+            && let Ok(mut recent) = self.recent.lock()
+        {
+            recent.push_back(entry);
+            let mut held: usize = recent.iter().map(Entry::bytes).sum();
+            while recent.len() > Self::CAPACITY || held > Self::BUDGET_BYTES {
+                match recent.pop_front() {
+                    Some(e) => held -= e.bytes(),
+                    None => break,
+                }
             }
-            recent.push_back(Entry {
-                hash,
-                encoded: Arc::new(img.clone()),
-                rgb: Arc::new(rgb.clone()),
-            });
         }
         Ok(rgb)
     }
@@ -129,5 +146,16 @@ mod tests {
         cache.get_or_decode(&raw, fake_decode(&calls)).expect("raw");
         cache.get_or_decode(&raw, fake_decode(&calls)).expect("raw");
         assert_eq!(calls.get(), before + 2);
+        // A frame larger than an eighth of the budget is decoded every time.
+        let big = |img: &EncodedImage| -> Result<RgbImage, String> {
+            Ok(RgbImage {
+                width: img.width,
+                height: img.height,
+                data: vec![0; Decoded::BUDGET_BYTES / 4],
+            })
+        };
+        let cache = Decoded::default();
+        cache.get_or_decode(&png(1), big).expect("big");
+        assert_eq!(cache.len(), 0);
     }
 }
