@@ -127,6 +127,14 @@ fn on_a_terminal(cmd: &str) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Run under a pseudo-terminal, `cmd` draws its progress line with `counts`, an ETA
+/// and the success rate so far (its episodes all fail).
+fn progress_drawn(cmd: &str, counts: &str) {
+    let tty = on_a_terminal(cmd);
+    assert!(tty.contains(counts) && tty.contains("ETA"), "{tty}");
+    assert!(tty.contains("SR so far 0.0 %"), "{tty}");
+}
+
 #[test]
 fn navi_run_shows_live_progress_on_a_terminal() {
     // Under a pseudo-terminal (util-linux `script`), stderr is a terminal: the
@@ -137,12 +145,7 @@ fn navi_run_shows_live_progress_on_a_terminal() {
         env!("CARGO_BIN_EXE_navi"),
         dir.display()
     );
-    let tty = on_a_terminal(&cmd);
-    assert!(
-        tty.contains("1/1 done, 0 running, 1 failed") && tty.contains("ETA"),
-        "{tty}"
-    );
-    assert!(tty.contains("SR so far 0.0 %"), "{tty}");
+    progress_drawn(&cmd, "1/1 done, 0 running, 1 failed");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -157,12 +160,7 @@ fn navi_sweep_shows_the_sweeps_live_progress_on_a_terminal() {
         dir.display(),
         dir.display()
     );
-    let tty = on_a_terminal(&cmd);
-    assert!(
-        tty.contains("sweep 1: 2/2 done, 0 running, 2 failed") && tty.contains("ETA"),
-        "{tty}"
-    );
-    assert!(tty.contains("SR so far 0.0 %"), "{tty}");
+    progress_drawn(&cmd, "sweep 1: 2/2 done, 0 running, 2 failed");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

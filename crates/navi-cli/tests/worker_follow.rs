@@ -189,21 +189,18 @@ async fn navi_report_compares_two_arms_and_two_sweeps_episode_by_episode() {
     .await;
     // An earlier sweep of a: it succeeded on 6 only.
     let before = results_sweep(store.as_ref(), &[("a", [f, f, f, f, f, f, t, f, f, f])]).await;
-    let out = navi(&[
+    // `navi report SWEEP` into DIR/`out` with `more` arguments.
+    let report = |out: &str, more: &[&str]| {
+        let (id, out) = (sweep.to_string(), dir.join(out).display().to_string());
+        let mut args = vec!["report", &id, "--store", &url, "--out", &out];
+        args.extend_from_slice(more);
+        navi(&args).output().expect("navi report")
+    };
+    let before_id = before.to_string();
+    let out = report(
         "report",
-        &sweep.to_string(),
-        "--store",
-        &url,
-        "--out",
-        &dir.join("report").display().to_string(),
-        "--compare",
-        "a,b",
-        "--baseline",
-        &before.to_string(),
-        "--json",
-    ])
-    .output()
-    .expect("navi report");
+        &["--compare", "a,b", "--baseline", &before_id, "--json"],
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -241,35 +238,13 @@ async fn navi_report_compares_two_arms_and_two_sweeps_episode_by_episode() {
     assert!(md.contains("## Paired comparisons"), "{md}");
     assert!(md.contains("| a/hops=1 | b/hops=1 | 10 | 0 |"), "{md}");
     // The text form prints the line; an arm that is not there is a clear error.
-    let text = navi(&[
-        "report",
-        &sweep.to_string(),
-        "--store",
-        &url,
-        "--out",
-        &dir.join("t").display().to_string(),
-        "--compare",
-        "a,b",
-    ])
-    .output()
-    .expect("navi report");
+    let text = report("t", &["--compare", "a,b"]);
     let shown = String::from_utf8_lossy(&text.stdout);
     assert!(
         shown.contains("a/hops=1 vs b/hops=1: SR +40.0 points"),
         "{shown}"
     );
-    let bad = navi(&[
-        "report",
-        &sweep.to_string(),
-        "--store",
-        &url,
-        "--out",
-        &dir.join("u").display().to_string(),
-        "--compare",
-        "a,c",
-    ])
-    .output()
-    .expect("navi report");
+    let bad = report("u", &["--compare", "a,c"]);
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(
