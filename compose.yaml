@@ -7,7 +7,7 @@
 #
 # Every Navi service runs as its own container from the one image, configured by
 # NAVI_* variables (a misspelt or misplaced one stops the service at start;
-# crates/navi-cli/tests/deploy_config.rs checks every command, variable and port
+# crates/navi-cli/tests/integration/deploy_config.rs checks every command, variable and port
 # here against the real binaries). Telemetry: the services send OTLP traces to the
 # OpenTelemetry collector, which forwards them to Jaeger (UI: http://127.0.0.1:16686)
 # and turns them into request-rate and latency metrics for Prometheus

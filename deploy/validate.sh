@@ -16,7 +16,7 @@
 #
 # The Python and npm tools go into .navi/validate/ (from PyPI and npm, pinned).
 # What the files mean for the binaries (commands, flags, NAVI_* variables, ports) is
-# checked by `cargo test -p navi-cli --test deploy_config`, not here.
+# checked by `cargo test -p navi-cli --test integration deploy_config::`, not here.
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -12,7 +12,7 @@
 # user. Nothing is downloaded at run time. Each container picks its binary with its
 # command, e.g. `navi-sim serve`, and reads its settings from NAVI_* variables.
 
-# Every binary of the workspace ([[bin]] targets); crates/navi-cli/tests/deploy_config.rs
+# Every binary of the workspace ([[bin]] targets); crates/navi-cli/tests/integration/deploy_config.rs
 # checks this list against the Cargo.toml files.
 ARG NAVI_BINARIES="navi navi-sim navi-perception navi-localnav navi-place navi-reasoning navi-vlm-emulator navi-robot"
 

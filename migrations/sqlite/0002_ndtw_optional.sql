@@ -5,7 +5,7 @@
 -- documented procedure) with foreign keys off for the copy, a pragma that is a no-op
 -- inside a transaction, hence the directive above. Dropping the old table must not
 -- cascade to evaluator_trajectories, whose references then resolve to the new one
--- (crates/navi-store/tests/sqlite_upgrade.rs).
+-- (crates/navi-store/tests/integration/sqlite_upgrade.rs).
 PRAGMA foreign_keys = OFF;
 BEGIN;
 CREATE TABLE results_new (

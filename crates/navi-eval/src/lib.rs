@@ -5,7 +5,7 @@
 //! agent side may depend on it: the agent-side crates (orchestrator, reasoning,
 //! localnav, place, perception, missions) list neither navi-world, navi-sim,
 //! navi-episodes nor this crate outside `[dev-dependencies]`, and
-//! `tests/crate_graph.rs` reads `cargo metadata` to keep it so.
+//! `tests/integration/crate_graph.rs` reads `cargo metadata` to keep it so.
 //!
 //! - [`runner`]: runs an episode with the loop (which gets an `Environment` body and
 //!   the agent services only), then, after the loop returns, asks the Evaluator for

@@ -9,7 +9,7 @@
 # Postgres and Redis are not part of the base: the `navi-database` Secret and the
 # `navi-env` ConfigMap name them (the dev overlay runs both in the namespace).
 # Overlays may change replicas, resources, autoscaling, images and the `navi-env`
-# ConfigMap, never commands or env (crates/navi-cli/tests/deploy_config.rs checks
+# ConfigMap, never commands or env (crates/navi-cli/tests/integration/deploy_config.rs checks
 # every command, variable and port of this base against the binaries).
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
