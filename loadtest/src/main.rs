@@ -169,6 +169,7 @@ async fn sweep(
         vlm_concurrency: largest.max(8),
         emulator_evidence: !remote_vlm,
         oracle_perception: false,
+        perception_model_dir: None,
         backbones: Vec::new(),
     })
     .await?;
@@ -434,6 +435,7 @@ async fn rpc(
             vlm_concurrency: 8,
             emulator_evidence: true,
             oracle_perception: false,
+            perception_model_dir: None,
             backbones: Vec::new(),
         })
         .await?,

@@ -67,6 +67,7 @@ def load_dataset(root: Path, limit: int | None):
     ys = np.zeros((len(rows), SIZE, SIZE), np.uint8)
     rooms = np.full((len(rows),), -1, np.int32)
     scenes = []
+    plain = np.zeros((len(rows),), bool)
     for i, r in enumerate(rows):
         rgb = Image.open(root / r["rgb"]).convert("RGB")
         lab = np.asarray(Image.open(root / r["labels"]))
@@ -80,7 +81,8 @@ def load_dataset(root: Path, limit: int | None):
         if r.get("room") in ROOM_TYPES:
             rooms[i] = ROOM_TYPES.index(r["room"])
         scenes.append(r["scene_id"])
-    return xs, ys, rooms, scenes, [names.get(i, f"label_{i}") for i in range(n_classes)]
+        plain[i] = bool(r.get("plain_surfaces", False))
+    return xs, ys, rooms, scenes, plain, [names.get(i, f"label_{i}") for i in range(n_classes)]
 
 
 def init_params(rng: np.random.Generator, n_classes: int):
@@ -390,14 +392,20 @@ def main() -> int:
     import optax
 
     t0 = time.time()
-    xs, ys, rooms, scenes, names = load_dataset(args.data, args.limit)
+    xs, ys, rooms, scenes, plain, names = load_dataset(args.data, args.limit)
     n_classes = len(names)
     uniq = sorted(set(scenes))
     held = set(uniq[-args.holdout_scenes:]) if args.holdout_scenes else set()
     is_val = np.array([s in held for s in scenes])
     tr, va = np.where(~is_val)[0], np.where(is_val)[0]
-    print(f"loaded {len(xs)} images ({len(tr)} train, {len(va)} held out from {len(held)} scenes) "
-          f"in {time.time() - t0:.0f} s; {n_classes} classes", flush=True)
+    # Held-out views rendered with plain surfaces (export-dataset --plain-fraction) are
+    # scored apart from the textured ones; the textured figure stays comparable with
+    # models trained without any plain view.
+    va_plain = va[plain[va]]
+    va = va[~plain[va]]
+    print(f"loaded {len(xs)} images ({len(tr)} train, {int(plain[tr].sum())} of them plain; {len(va)} + "
+          f"{len(va_plain)} plain held out from {len(held)} scenes) in {time.time() - t0:.0f} s; "
+          f"{n_classes} classes", flush=True)
 
     # Class weights: inverse square root of pixel frequency, void ignored, clipped.
     freq = np.bincount(ys[tr].ravel(), minlength=n_classes).astype(np.float64)
@@ -482,6 +490,32 @@ def main() -> int:
             "per_class": per,
         }
 
+    def score(p):
+        """Held-out figures: textured, plain (when exported) and the selection score, the
+        mean of the two mIoUs (the textured mIoU alone without plain views)."""
+        m = evaluate(p, va)
+        mp = evaluate(p, va_plain) if len(va_plain) else None
+        m["plain"] = mp
+        m["score"] = m["miou"] if mp is None else 0.5 * (m["miou"] + mp["miou"])
+        return m
+
+    def line(m):
+        plain_part = "" if m["plain"] is None else (
+            f"; plain mIoU {m['plain']['miou']:.3f} room acc {m['plain']['room_accuracy']:.3f}; "
+            f"score {m['score']:.3f}")
+        return f"mIoU {m['miou']:.3f} room acc {m['room_accuracy']:.3f}{plain_part}"
+
+    def log_row(step_no, m):
+        row = {"step": step_no, "miou": round(m["miou"], 4), "room_accuracy": round(m["room_accuracy"], 4)}
+        if m["plain"] is not None:
+            row.update({"plain_miou": round(m["plain"]["miou"], 4), "score": round(m["score"], 4)})
+        return row
+
+    if len(va) and args.eval_every and start == 0:
+        m0 = score(params)
+        eval_log.append(log_row(0, m0))
+        print(f"  held-out at step 0 (the initial weights): {line(m0)}", flush=True)
+
     # Batches are made (and augmented) in a background thread while XLA runs the step;
     # each is a fixed function of (seed, step), so resuming draws the same batches.
     import queue
@@ -521,13 +555,12 @@ def main() -> int:
             print(f"step {it:5d}/{steps} loss {float(loss):.3f} seg {float(sl):.3f} room {float(rl):.3f} "
                   f"{el / (done - start):.2f} s/step {el / 60:.1f} min", flush=True)
         if len(va) and args.eval_every and (done % args.eval_every == 0 or done == steps):
-            m = evaluate(params, va)
-            eval_log.append({"step": done, "miou": round(m["miou"], 4), "room_accuracy": round(m["room_accuracy"], 4)})
-            better = best is None or m["miou"] > best["miou"]
-            print(f"  held-out at step {done}: mIoU {m['miou']:.3f} room acc {m['room_accuracy']:.3f}"
-                  + (" (best)" if better else ""), flush=True)
+            m = score(params)
+            eval_log.append(log_row(done, m))
+            better = best is None or m["score"] > best.get("score", best["miou"])
+            print(f"  held-out at step {done}: {line(m)}" + (" (best)" if better else ""), flush=True)
             if better:
-                best = {"step": done, "miou": m["miou"], "room_accuracy": m["room_accuracy"],
+                best = {"step": done, "miou": m["miou"], "room_accuracy": m["room_accuracy"], "score": m["score"],
                         "params": {k: np.asarray(v) for k, v in params.items()}}
         stop_now = (time.time() - t_train) / 60 > args.max_minutes
         if stop_now or done == steps or (time.time() - t_ckpt) / 60 > args.ckpt_minutes:
@@ -539,18 +572,19 @@ def main() -> int:
     stop_feed.set()
     train_minutes = (time.time() - t_train) / 60
 
-    last_metrics = evaluate(params, va) if len(va) else None
+    last_metrics = score(params) if len(va) else None
     if last_metrics:
-        print(f"held-out train scenes, last weights (step {done}): mIoU {last_metrics['miou']:.3f} pixel acc "
-              f"{last_metrics['pixel_accuracy']:.3f} room acc {last_metrics['room_accuracy']:.3f}", flush=True)
+        print(f"held-out train scenes, last weights (step {done}): {line(last_metrics)} pixel acc "
+              f"{last_metrics['pixel_accuracy']:.3f}", flush=True)
     chosen = done
-    if best is not None and last_metrics is not None and best["miou"] > last_metrics["miou"]:
+    if best is not None and last_metrics is not None and best.get("score", best["miou"]) > last_metrics["score"]:
         params = jax.tree_util.tree_map(jnp.asarray, best["params"])
         chosen = best["step"]
-    held_metrics = evaluate(params, va) if len(va) else None
+    held_metrics = score(params) if len(va) else None
     if held_metrics:
-        print(f"exporting the weights of step {chosen}: held-out mIoU {held_metrics['miou']:.3f} pixel acc "
-              f"{held_metrics['pixel_accuracy']:.3f} room acc {held_metrics['room_accuracy']:.3f}", flush=True)
+        print(f"exporting the weights of step {chosen}: held-out {line(held_metrics)} pixel acc "
+              f"{held_metrics['pixel_accuracy']:.3f}", flush=True)
+    plain_metrics = None if held_metrics is None else held_metrics.pop("plain")
 
     args.out.mkdir(parents=True, exist_ok=True)
     onnx_path = args.out / "navi-seg.onnx"
@@ -596,7 +630,7 @@ def main() -> int:
             "held_out_log": eval_log,
             "machine": f"{platform.machine()}, {os.cpu_count()} cpus, jax {jax.__version__}",
         },
-        "metrics": {"held_out_train_scenes": held_metrics},
+        "metrics": {"held_out_train_scenes": held_metrics, "held_out_plain_surfaces": plain_metrics},
     }
     (args.out / "model.json").write_text(json.dumps(card, indent=2) + "\n")
     print(f"wrote {onnx_path} ({onnx_path.stat().st_size / 1e6:.2f} MB) and model.json", flush=True)

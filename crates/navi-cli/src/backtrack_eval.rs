@@ -35,6 +35,7 @@ pub async fn evaluate(
         vlm_concurrency: 8,
         emulator_evidence: true,
         oracle_perception: world.oracle_perception,
+        perception_model_dir: world.perception_model_dir.clone(),
         backbones: Vec::new(),
     })
     .await?;

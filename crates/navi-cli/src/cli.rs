@@ -201,6 +201,10 @@ pub enum Eval {
         /// navi-seg model directory (default: assets/navi-seg).
         #[arg(long)]
         model_dir: Option<std::path::PathBuf>,
+        /// Render every surface in one flat colour (a style no textured training view
+        /// has), as `navi run --plain-surfaces` does.
+        #[arg(long)]
+        plain_surfaces: bool,
         #[arg(long)]
         json: bool,
     },
@@ -333,6 +337,11 @@ pub struct WorldArgs {
     /// where point tracking and place matching find few features.
     #[arg(long)]
     pub plain_surfaces: bool,
+    /// navi-seg model directory for this node's perception (default: the shipped
+    /// assets/navi-seg): a sweep or run over another segmentation model.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perception_model_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for WorldArgs {
@@ -344,6 +353,7 @@ impl Default for WorldArgs {
             actuation_noise: None,
             oracle_perception: false,
             plain_surfaces: false,
+            perception_model_dir: None,
         }
     }
 }
@@ -399,6 +409,9 @@ impl WorldArgs {
         }
         if self.plain_surfaces {
             parts.push("surfaces=plain".to_string());
+        }
+        if let Some(dir) = &self.perception_model_dir {
+            parts.push(format!("seg={}", dir.display()));
         }
         parts.join(",")
     }

@@ -31,6 +31,9 @@ pub struct ClusterOptions {
     /// from the simulator's label maps of the frames it rendered, behind the same
     /// Perception contract, so the agent side is unchanged.
     pub oracle_perception: bool,
+    /// navi-seg model directory of this node's perception (None: the shipped one).
+    /// A directory without a model card is an error, not a cluster without perception.
+    pub perception_model_dir: Option<std::path::PathBuf>,
     /// Backbones of the form `emulator+STYLE`, besides `emulator`: the emulator's
     /// model writing its (correct) answers in reply style STYLE
     /// (`navi_reasoning::emulator::StyleSpec`: `fenced`, `two_objects!`,
@@ -83,6 +86,7 @@ impl Default for ClusterOptions {
             vlm_concurrency: 8,
             emulator_evidence: true,
             oracle_perception: false,
+            perception_model_dir: None,
             backbones: Vec::new(),
         }
     }
@@ -192,6 +196,20 @@ impl Cluster {
             .oracle_perception
             .then(|| std::sync::Arc::new(navi_sim::oracle::FrameLabelStore::new(ORACLE_FRAMES)));
         let mut percfg = navi_perception::PerceptionConfig::default();
+        // Another model's detections are other evidence: the emulator's model id
+        // names it (by its card's sha256), so cached answers never mix.
+        let mut seg_tag = None;
+        if let Some(dir) = &opts.perception_model_dir {
+            let card = dir.join(navi_perception::navi_seg::CARD_FILE);
+            let text = std::fs::read_to_string(&card)
+                .with_context(|| format!("--perception-model-dir: reading {}", card.display()))?;
+            let card: serde_json::Value = serde_json::from_str(&text).with_context(|| {
+                format!("--perception-model-dir: {} is not JSON", card.display())
+            })?;
+            let sha = card["sha256"].as_str().unwrap_or("unknown");
+            seg_tag = Some(sha.chars().take(12).collect::<String>());
+            percfg.model_dir = dir.clone();
+        }
         let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
             .join(navi_perception::navi_seg::CARD_FILE)
             .exists();
@@ -257,6 +275,8 @@ impl Cluster {
                 let mut emulator = opts.emulator.clone();
                 if opts.oracle_perception {
                     emulator.model = format!("{}-oracle-perception", emulator.model);
+                } else if let Some(tag) = &seg_tag {
+                    emulator.model = format!("{}-seg-{tag}", emulator.model);
                 }
                 let emu =
                     navi_reasoning::emulator::Emulator::with_evidence(emulator.clone(), evidence);

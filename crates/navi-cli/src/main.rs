@@ -177,6 +177,7 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
             vlm_concurrency: 8,
             emulator_evidence: true,
             oracle_perception: world.oracle_perception,
+            perception_model_dir: world.perception_model_dir.clone(),
             backbones: vec![backbone.clone()],
         },
         &remote,
@@ -412,11 +413,13 @@ fn main() -> anyhow::Result<()> {
                     images,
                     seed,
                     model_dir,
+                    plain_surfaces,
                     json,
                 },
         } => {
-            let report = navi_eval::perception::evaluate(model_dir.as_deref(), images, seed)
-                .context("perception evaluation")?;
+            let report =
+                navi_eval::perception::evaluate(model_dir.as_deref(), images, seed, plain_surfaces)
+                    .context("perception evaluation")?;
             print_report(&report, json)
         }
         Command::Eval {

@@ -132,6 +132,7 @@ pub async fn serve(a: ServeArgs) -> anyhow::Result<()> {
             vlm_concurrency: 8,
             emulator_evidence: true,
             oracle_perception: false,
+            perception_model_dir: None,
             backbones: Vec::new(),
         },
         &remote,

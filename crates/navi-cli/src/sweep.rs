@@ -228,6 +228,7 @@ pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result
         vlm_concurrency: 8,
         emulator_evidence: true,
         oracle_perception: setup.world.oracle_perception,
+        perception_model_dir: setup.world.perception_model_dir.clone(),
         backbones: setup.backbones.clone(),
     };
     Cluster::start_with(opts, &remote).await

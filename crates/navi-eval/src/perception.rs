@@ -87,8 +87,15 @@ impl Confusion {
 /// Scores `seg` on `images` rendered views of val_unseen scenes (deterministic in
 /// `seed`): mIoU over floor, wall, door and the object classes present in the truth
 /// (void and ceiling reported, not averaged), per-class IoU, pixel accuracy and
-/// room-type accuracy.
-pub fn evaluate_model(seg: &NaviSeg, images: usize, seed: u64) -> Result<Value, PerceptionError> {
+/// room-type accuracy. With `plain_surfaces` every surface is painted in its texture's
+/// mean colour ([`navi_world::World::plain_surfaces`]): the plainer-renderer style no
+/// textured training view shows.
+pub fn evaluate_model(
+    seg: &NaviSeg,
+    images: usize,
+    seed: u64,
+    plain_surfaces: bool,
+) -> Result<Value, PerceptionError> {
     let images = images.clamp(1, MAX_EVAL_IMAGES);
     let card = seg.card().clone();
     let classes = card.classes.len();
@@ -117,8 +124,11 @@ pub fn evaluate_model(seg: &NaviSeg, images: usize, seed: u64) -> Result<Value, 
             break;
         }
         let scene = benchmark::scene_id(split, seed, s as u64);
-        let world =
+        let mut world =
             benchmark::build_world(&scene).map_err(|e| PerceptionError::World(e.to_string()))?;
+        if plain_surfaces {
+            world.plain_surfaces();
+        }
         let take = per_scene.min(images - done);
         let views = navi_world::sample_labelled_views(&world, take, seed ^ s as u64, &cfg)
             .map_err(|e| PerceptionError::World(e.to_string()))?;
@@ -191,6 +201,7 @@ pub fn evaluate_model(seg: &NaviSeg, images: usize, seed: u64) -> Result<Value, 
     Ok(json!({
         "split": split.name(),
         "seed": seed,
+        "plain_surfaces": plain_surfaces,
         "images": done,
         "scenes": scenes_used,
         "model": {"name": card.name, "version": card.version,
@@ -220,12 +231,13 @@ pub fn evaluate(
     model_dir: Option<&Path>,
     images: usize,
     seed: u64,
+    plain_surfaces: bool,
 ) -> Result<Value, PerceptionError> {
     let dir = model_dir
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PerceptionConfig::default().model_dir);
     let seg = NaviSeg::load(&dir, NaviSegOptions::default())?;
-    evaluate_model(&seg, images, seed)
+    evaluate_model(&seg, images, seed, plain_surfaces)
 }
 
 /// Six 224x224 views of one stop of a val_unseen scene, as the agent sends them.

@@ -96,6 +96,10 @@ enum Command {
         images: usize,
         #[arg(long)]
         out: PathBuf,
+        /// Share of every scene's views rendered with plain surfaces (each surface in
+        /// its texture's mean colour), so a model also learns classes without texture.
+        #[arg(long, default_value_t = 0.0)]
+        plain_fraction: f64,
         #[command(flatten)]
         common: Common,
     },
@@ -289,8 +293,17 @@ async fn grpc_step_latency(n: usize, common: &Common) -> anyhow::Result<Vec<f64>
     Ok(lat)
 }
 
-fn export(split: &str, images: usize, out: &Path, common: &Common) -> anyhow::Result<()> {
+fn export(
+    split: &str,
+    images: usize,
+    plain_fraction: f64,
+    out: &Path,
+    common: &Common,
+) -> anyhow::Result<()> {
     let split = Split::parse(split)?;
+    if !(0.0..=1.0).contains(&plain_fraction) {
+        bail!("--plain-fraction must be within [0, 1] (got {plain_fraction})");
+    }
     if split != Split::Train {
         bail!(
             "perception training data comes from train scenes only (got --split {})",
@@ -311,7 +324,25 @@ fn export(split: &str, images: usize, out: &Path, common: &Common) -> anyhow::Re
         let scene = benchmark::scene_id(split, common.seed, s as u64);
         let world = benchmark::build_world(&scene)?;
         let take = per_scene.min(images - n);
-        for v in navi_world::sample_labelled_views(&world, take, common.seed ^ s as u64, &cfg)? {
+        let plain_take = (take as f64 * plain_fraction).round() as usize;
+        let mut views = navi_world::sample_labelled_views(
+            &world,
+            take - plain_take,
+            common.seed ^ s as u64,
+            &cfg,
+        )?
+        .into_iter()
+        .map(|v| (v, false))
+        .collect::<Vec<_>>();
+        if plain_take > 0 {
+            let mut plain = world;
+            plain.plain_surfaces();
+            // Other poses than the textured views (another seed), the same scene.
+            let seed = (common.seed ^ s as u64).wrapping_add(0x9e37_79b9);
+            let more = navi_world::sample_labelled_views(&plain, plain_take, seed, &cfg)?;
+            views.extend(more.into_iter().map(|v| (v, true)));
+        }
+        for (v, plain) in views {
             let name = format!("{n:06}.png");
             write_png(&out.join("rgb").join(&name), v.width, v.height, &v.rgb)?;
             write_gray_png(
@@ -326,6 +357,7 @@ fn export(split: &str, images: usize, out: &Path, common: &Common) -> anyhow::Re
                 "labels": format!("labels/{name}"),
                 "room": room,
                 "scene_id": scene,
+                "plain_surfaces": plain,
             }))?);
             index.push('\n');
             n += 1;
@@ -430,8 +462,9 @@ async fn main() -> anyhow::Result<()> {
             split,
             images,
             out,
+            plain_fraction,
             common,
-        } => export(&split, images, &out, &common)?,
+        } => export(&split, images, plain_fraction, &out, &common)?,
         Command::Serve => {
             let src = navi_service::EnvSource::from_process()?;
             src.check_known()?;

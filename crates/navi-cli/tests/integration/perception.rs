@@ -1,5 +1,6 @@
 //! `navi services` lists the Perception service and its three RPCs; `navi eval
-//! perception` refuses a model directory that is not there, naming it.
+//! perception` refuses a model directory that is not there, naming it, and so does a
+//! cluster asked for another navi-seg model (`--perception-model-dir`).
 
 use std::process::Command;
 
@@ -47,6 +48,25 @@ fn eval_perception_names_a_missing_model_dir() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/navi-seg-model"), "{err}");
+}
+
+/// A cluster asked for a model directory without a card refuses to start, naming the
+/// card, instead of running without perception or with the shipped model.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_cluster_refuses_a_missing_perception_model_dir() {
+    let err = navi_cli::cluster::Cluster::start(navi_cli::cluster::ClusterOptions {
+        sim: navi_sim::SimConfig {
+            episodes_per_split: 1,
+            ..navi_sim::SimConfig::default()
+        },
+        perception_model_dir: Some("/nonexistent/other-seg".into()),
+        ..Default::default()
+    })
+    .await
+    .err()
+    .expect("refused");
+    let msg = format!("{err:#}");
+    assert!(msg.contains("/nonexistent/other-seg/model.json"), "{msg}");
 }
 
 /// With the shipped model present, the in-process cluster runs Perception on its own

@@ -65,6 +65,7 @@ pub async fn start_cluster() -> Cluster {
         vlm_concurrency: 8,
         emulator_evidence: true,
         oracle_perception: false,
+        perception_model_dir: None,
         backbones: Vec::new(),
     })
     .await
