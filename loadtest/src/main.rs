@@ -165,12 +165,9 @@ async fn sweep(
             ..navi_sim::SimConfig::default()
         },
         emulator,
-        redis_url: None,
         vlm_concurrency: largest.max(8),
         emulator_evidence: !remote_vlm,
-        oracle_perception: false,
-        perception_model_dir: None,
-        backbones: Vec::new(),
+        ..ClusterOptions::default()
     })
     .await?;
     let list = cluster
@@ -430,13 +427,7 @@ async fn rpc(
                 max_sessions: MAX_CLIENTS + 16,
                 ..navi_sim::SimConfig::default()
             },
-            emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-            redis_url: None,
-            vlm_concurrency: 8,
-            emulator_evidence: true,
-            oracle_perception: false,
-            perception_model_dir: None,
-            backbones: Vec::new(),
+            ..ClusterOptions::default()
         })
         .await?,
     );

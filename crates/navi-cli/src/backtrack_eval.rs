@@ -28,17 +28,7 @@ pub async fn evaluate(
         ..navi_sim::SimConfig::default()
     };
     world.apply(&mut sim);
-    let cluster = Cluster::start(ClusterOptions {
-        sim,
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: world.oracle_perception,
-        perception_model_dir: world.perception_model_dir.clone(),
-        backbones: Vec::new(),
-    })
-    .await?;
+    let cluster = Cluster::start(ClusterOptions::for_world(sim, world)).await?;
     let (mut errors, mut walked) = (Vec::new(), Vec::new());
     let (mut confirmed, mut corresponded, mut failed) = (0usize, 0usize, Vec::new());
     let mut rows = Vec::new();

@@ -92,6 +92,19 @@ impl Default for ClusterOptions {
     }
 }
 
+impl ClusterOptions {
+    /// The default cluster on simulator `sim`, with the perception the benchmark
+    /// world's flags ask for (oracle or a navi-seg model directory).
+    pub fn for_world(sim: navi_sim::SimConfig, world: &crate::cli::WorldArgs) -> Self {
+        ClusterOptions {
+            sim,
+            oracle_perception: world.oracle_perception,
+            perception_model_dir: world.perception_model_dir.clone(),
+            ..ClusterOptions::default()
+        }
+    }
+}
+
 /// Frames the oracle store keeps (about 50 KB of labels each at 224 x 224).
 const ORACLE_FRAMES: usize = 2048;
 
@@ -197,22 +210,29 @@ impl Cluster {
             .then(|| std::sync::Arc::new(navi_sim::oracle::FrameLabelStore::new(ORACLE_FRAMES)));
         let mut percfg = navi_perception::PerceptionConfig::default();
         // Another model's detections are other evidence: the emulator's model id
-        // names it (by its card's sha256), so cached answers never mix.
-        let mut seg_tag = None;
+        // names the segmentation model (by its card's sha256), the shipped one
+        // included, so cached answers of two models never mix (also when the shipped
+        // model is replaced).
         if let Some(dir) = &opts.perception_model_dir {
             let card = dir.join(navi_perception::navi_seg::CARD_FILE);
-            let text = std::fs::read_to_string(&card)
-                .with_context(|| format!("--perception-model-dir: reading {}", card.display()))?;
-            let card: serde_json::Value = serde_json::from_str(&text).with_context(|| {
-                format!("--perception-model-dir: {} is not JSON", card.display())
-            })?;
-            let sha = card["sha256"].as_str().unwrap_or("unknown");
-            seg_tag = Some(sha.chars().take(12).collect::<String>());
+            if !card.exists() {
+                anyhow::bail!("--perception-model-dir: {} does not exist", card.display());
+            }
             percfg.model_dir = dir.clone();
         }
-        let has_model = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
-            .join(navi_perception::navi_seg::CARD_FILE)
-            .exists();
+        let card_path = navi_perception::navi_seg::resolve_dir(&percfg.model_dir)
+            .join(navi_perception::navi_seg::CARD_FILE);
+        let has_model = card_path.exists();
+        let seg_tag = if has_model && remote.perception.is_none() {
+            let text = std::fs::read_to_string(&card_path)
+                .with_context(|| format!("reading {}", card_path.display()))?;
+            let card: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not JSON", card_path.display()))?;
+            let sha = card["sha256"].as_str().unwrap_or("unknown");
+            Some(sha.chars().take(12).collect::<String>())
+        } else {
+            None
+        };
         // The URL perception answers on: the running one, or this process's when the
         // shipped navi-seg model is present.
         let perception_url = match &remote.perception {

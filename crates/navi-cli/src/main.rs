@@ -171,14 +171,9 @@ async fn run_episodes(args: RunArgs) -> anyhow::Result<()> {
     let cpu_start = navi_eval::profile::Start::now();
     let mut cluster = cluster::Cluster::start_with(
         cluster::ClusterOptions {
-            sim,
-            emulator: navi_reasoning::emulator::EmulatorConfig::default(),
             redis_url,
-            vlm_concurrency: 8,
-            emulator_evidence: true,
-            oracle_perception: world.oracle_perception,
-            perception_model_dir: world.perception_model_dir.clone(),
             backbones: vec![backbone.clone()],
+            ..cluster::ClusterOptions::for_world(sim, &world)
         },
         &remote,
     )

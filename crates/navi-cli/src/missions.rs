@@ -126,14 +126,8 @@ pub async fn serve(a: ServeArgs) -> anyhow::Result<()> {
     };
     let cluster = crate::cluster::Cluster::start_with(
         crate::cluster::ClusterOptions {
-            sim: navi_sim::SimConfig::default(),
-            emulator: navi_reasoning::emulator::EmulatorConfig::default(),
             redis_url: global.redis_url.clone(),
-            vlm_concurrency: 8,
-            emulator_evidence: true,
-            oracle_perception: false,
-            perception_model_dir: None,
-            backbones: Vec::new(),
+            ..Default::default()
         },
         &remote,
     )

@@ -222,14 +222,9 @@ pub async fn cluster_for(setup: &Setup, cluster: Option<&str>) -> anyhow::Result
         sim.max_actions = m;
     }
     let opts = ClusterOptions {
-        sim,
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
         redis_url: crate::cluster::redis_url()?,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: setup.world.oracle_perception,
-        perception_model_dir: setup.world.perception_model_dir.clone(),
         backbones: setup.backbones.clone(),
+        ..ClusterOptions::for_world(sim, &setup.world)
     };
     Cluster::start_with(opts, &remote).await
 }

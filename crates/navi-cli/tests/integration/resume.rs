@@ -23,11 +23,14 @@ impl CycleSink for DiesAfter {
     }
 }
 
+/// Episodes the test may look through for one long enough to be interrupted.
+const EPISODES: usize = 5;
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
     let cluster = Cluster::start(ClusterOptions {
         sim: navi_sim::SimConfig {
-            episodes_per_split: 1,
+            episodes_per_split: EPISODES,
             max_actions: 240,
             ..navi_sim::SimConfig::default()
         },
@@ -41,18 +44,30 @@ async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
     };
     let mut services = cluster.services.clone();
 
-    // First run: dies when it tries to commit its fourth cycle.
-    let (mut body, _) = EnvironmentBody::reset(cluster.env.clone(), "val_unseen", "0")
-        .await
-        .expect("reset");
+    // First run: dies when it tries to commit its fourth cycle. An episode the agent
+    // finishes in fewer cycles (which depends on the shipped perception model) never
+    // reaches that commit: the first episode that does is the one resumed.
     let mut dying = DiesAfter {
         n: 3,
         kept: Vec::new(),
     };
-    let err = run_episode_with(&mut body, &mut services, &cfg, &mut dying, &[])
-        .await
-        .expect_err("the sink fails the episode");
-    assert!(err.to_string().contains("worker died"), "{err}");
+    let mut episode = None;
+    for id in 0..EPISODES {
+        let (mut body, _) =
+            EnvironmentBody::reset(cluster.env.clone(), "val_unseen", &id.to_string())
+                .await
+                .expect("reset");
+        dying.kept.clear();
+        match run_episode_with(&mut body, &mut services, &cfg, &mut dying, &[]).await {
+            Err(err) => {
+                assert!(err.to_string().contains("worker died"), "{err}");
+                episode = Some(id.to_string());
+                break;
+            }
+            Ok(_) => continue,
+        }
+    }
+    let episode = episode.expect("an episode of four or more cycles among the first five");
     assert_eq!(dying.kept.len(), 3);
     assert_eq!(dying.kept[0].cycle, 0);
     assert!(
@@ -67,7 +82,7 @@ async fn an_interrupted_episode_resumes_from_its_committed_cycles() {
     assert!(committed > 20, "scans alone take 20 turns: {committed}");
 
     // Second run on a fresh session: resumes from the three committed cycles.
-    let (mut body, _) = EnvironmentBody::reset(cluster.env.clone(), "val_unseen", "0")
+    let (mut body, _) = EnvironmentBody::reset(cluster.env.clone(), "val_unseen", &episode)
         .await
         .expect("reset");
     let mut sink = MemorySink::default();

@@ -60,13 +60,7 @@ pub async fn start_cluster() -> Cluster {
             turn_step_deg: 15.0,
             ..navi_sim::SimConfig::default()
         },
-        emulator: navi_reasoning::emulator::EmulatorConfig::default(),
-        redis_url: None,
-        vlm_concurrency: 8,
-        emulator_evidence: true,
-        oracle_perception: false,
-        perception_model_dir: None,
-        backbones: Vec::new(),
+        ..ClusterOptions::default()
     })
     .await
     .expect("cluster")
