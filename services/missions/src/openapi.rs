@@ -232,12 +232,15 @@ pub fn document() -> Value {
         if r.authenticated {
             responses.insert("400".into(), problem_response("malformed request"));
             responses.insert("401".into(), problem_response("missing or invalid API key"));
+            let scope = r.scope.unwrap_or("any");
             let forbidden = if r.operation_id == "createKey" {
-                "the key lacks keys:admin, or a scope it asks to grant (a key grants only scopes it holds)"
+                format!(
+                    "the key lacks {scope}, or a scope it asks to grant (a key grants only scopes it holds)"
+                )
             } else {
-                "the key lacks the scope"
+                format!("the key lacks {scope}")
             };
-            responses.insert("403".into(), problem_response(forbidden));
+            responses.insert("403".into(), problem_response(&forbidden));
             responses.insert(
                 "404".into(),
                 problem_response("no such resource in the caller's tenant"),
@@ -259,7 +262,9 @@ pub fn document() -> Value {
                     problem_response("the mission is not in a state that allows it"),
                 );
             }
-            op.insert("security".into(), json!([{"bearer": []}]));
+            // OpenAPI 3.1 lets a non-OAuth scheme list the roles it needs: the scope.
+            let roles: Vec<&str> = r.scope.into_iter().collect();
+            op.insert("security".into(), json!([{ "bearer": roles }]));
         }
         op.insert("responses".into(), Value::Object(responses));
         let entry = paths

@@ -161,14 +161,7 @@ async fn nul_and_control_characters_are_400_naming_the_field() {
         assert_eq!(s, StatusCode::BAD_REQUEST, "{path} {body}: {v}");
         assert!(detail(&v).starts_with(field), "{path} {body}: {v}");
     }
-    let (s, v) = e
-        .post(
-            "/v1/missions",
-            &e.key,
-            serde_json::json!({ "robot": "r1", "instruction": "Go to the door.\n\tThen stop." }),
-        )
-        .await;
-    assert_eq!(s, StatusCode::CREATED, "{v}");
+    e.submit("r1", "Go to the door.\n\tThen stop.").await;
 
     // gRPC SubmitMission answered INTERNAL for the same input.
     let svc = grpc::MissionsService { api: e.api.clone() };
@@ -371,4 +364,322 @@ async fn the_server_and_its_openapi_document_agree() {
         .find(|p| p["name"] == "Idempotency-Key")
         .expect("Idempotency-Key");
     assert_eq!(idem["schema"]["minLength"], 1);
+}
+
+/// What the tenancy and scope matrices call with: a mission of the tenant (on robot
+/// `alpha`), a revoked key of it, and a key of another tenant.
+struct Matrix {
+    mission: String,
+    revoked: String,
+    foreign: String,
+}
+
+impl Edge {
+    /// Submits `instruction` to `robot` with the all-scope key: the mission's id.
+    async fn submit(&self, robot: &str, instruction: &str) -> String {
+        let (s, v) = self
+            .post(
+                "/v1/missions",
+                &self.key,
+                serde_json::json!({ "robot": robot, "instruction": instruction }),
+            )
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+        v["id"].as_str().expect("mission id").to_string()
+    }
+
+    /// A new key of the tenant holding `scopes`: (key id, key).
+    async fn key_with(&self, scopes: Vec<&'static str>) -> (String, String) {
+        let (s, v) = self
+            .post(
+                "/v1/keys",
+                &self.key,
+                serde_json::json!({ "scopes": scopes }),
+            )
+            .await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+        (
+            v["key_id"].as_str().expect("key id").to_string(),
+            v["key"].as_str().expect("key").to_string(),
+        )
+    }
+}
+
+async fn matrix(e: &Edge) -> Matrix {
+    e.robot("alpha").await;
+    let mission = e.submit("alpha", "go to the door").await;
+    let (revoked_id, revoked) = e.key_with(auth::scope::ALL.to_vec()).await;
+    let (s, v) = e
+        .post(
+            &format!("/v1/keys/{revoked_id}/revoke"),
+            &e.key,
+            serde_json::json!({}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::NO_CONTENT, "{v}");
+    let (_, foreign) = auth::bootstrap_tenant(&e.api.store, "other")
+        .await
+        .expect("second tenant");
+    Matrix {
+        mission,
+        revoked,
+        foreign,
+    }
+}
+
+/// A request body the route's schema accepts, for the tenancy and scope matrix: a new
+/// request schema without a sample here fails the matrix, so no route goes untested.
+fn sample_body(schema: &str, robot: &str) -> serde_json::Value {
+    match schema {
+        "SubmitMission" => serde_json::json!({ "robot": robot, "instruction": "go to the door" }),
+        "RegisterRobot" => serde_json::json!({ "name": "matrix-robot" }),
+        "CreateKey" => serde_json::json!({ "scopes": [auth::scope::READ] }),
+        other => panic!("the matrix has no sample body for request schema {other}: add one"),
+    }
+}
+
+/// Issue 18 item 4: every authenticated route of the route table (`rest::ROUTES`,
+/// which also writes the OpenAPI document) x {no key, a revoked key, another
+/// tenant's key, a key holding every scope but the route's}: 401, 401, 404 where the
+/// route names one of the tenant's resources (and, on a listing, nothing of the
+/// tenant's in the answer), 403. A route added to the table is covered without a new
+/// test; one that forgets its scope check, or declares another scope than it checks,
+/// fails here.
+#[tokio::test]
+async fn every_route_refuses_missing_revoked_foreign_and_unscoped_keys() {
+    let e = edge().await;
+    let Matrix {
+        mission,
+        revoked,
+        foreign,
+    } = matrix(&e).await;
+    // A key of the tenant for revokeKey's path.
+    let (target_key_id, _) = e.key_with(vec![auth::scope::READ]).await;
+
+    let mut checked = 0;
+    for r in rest::ROUTES.iter().filter(|r| r.authenticated) {
+        let id = if r.path.starts_with("/v1/keys/") {
+            &target_key_id
+        } else {
+            &mission
+        };
+        let path = r.path.replace("{id}", id);
+        let body = r
+            .request
+            .map(|schema| sample_body(schema, "alpha"))
+            .unwrap_or(serde_json::json!({}));
+        let method = r.method.to_uppercase();
+        let call = |auth: String| {
+            let (e, method, path, body) = (&e, &method, &path, &body);
+            async move {
+                tokio::time::timeout(
+                    std::time::Duration::from_secs(10),
+                    e.call(method, path, &auth, &[], body.clone()),
+                )
+                .await
+                .unwrap_or_else(|_| panic!("{method} {path}: no answer in 10 s (a stream opened?)"))
+            }
+        };
+        let what = format!("{} {}", method, r.path);
+
+        let (s, v) = call(String::new()).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED, "{what}, no key: {v}");
+        let (s, v) = call(format!("Bearer {revoked}")).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED, "{what}, revoked key: {v}");
+
+        let (s, v) = call(format!("Bearer {foreign}")).await;
+        let names_a_resource = r.path_id || r.request == Some("SubmitMission");
+        if names_a_resource {
+            assert_eq!(
+                s,
+                StatusCode::NOT_FOUND,
+                "{what}, another tenant's key: {v}"
+            );
+        } else {
+            // Collections and creations act in the caller's own tenant: nothing of
+            // this tenant's may show.
+            assert!(s.is_success(), "{what}, another tenant's key: {s} {v}");
+            let text = v.to_string();
+            assert!(
+                !text.contains(&mission) && !text.contains("alpha"),
+                "{what}: another tenant sees this tenant's resources: {v}"
+            );
+        }
+
+        let scope = r
+            .scope
+            .unwrap_or_else(|| panic!("{what}: an authenticated route declares its scope"));
+        let others: Vec<&'static str> = auth::scope::ALL
+            .iter()
+            .copied()
+            .filter(|s| *s != scope)
+            .collect();
+        let (_, unscoped) = e.key_with(others).await;
+        let (s, v) = call(format!("Bearer {unscoped}")).await;
+        assert_eq!(
+            s,
+            StatusCode::FORBIDDEN,
+            "{what}, a key without {scope}: {v}"
+        );
+        assert!(
+            detail(&v).contains(scope),
+            "{what}: the 403 names {scope}: {v}"
+        );
+        checked += 1;
+    }
+    assert_eq!(
+        checked,
+        rest::ROUTES.iter().filter(|r| r.authenticated).count()
+    );
+    assert!(checked >= 12, "{checked} routes");
+    e.finish().await;
+}
+
+/// Issue 18 item 4, gRPC: every method of `navi.v1.Missions` (read from the compiled
+/// descriptor, so a new method fails here until it is added) x the same four keys:
+/// UNAUTHENTICATED, UNAUTHENTICATED, NOT_FOUND on the tenant's mission (a listing
+/// shows nothing of it), PERMISSION_DENIED.
+#[tokio::test]
+async fn every_grpc_method_refuses_missing_revoked_foreign_and_unscoped_keys() {
+    use prost::Message as _;
+    use tonic::Code;
+    let e = edge().await;
+    let Matrix {
+        mission,
+        revoked,
+        foreign,
+    } = matrix(&e).await;
+
+    let set = prost_types::FileDescriptorSet::decode(navi_proto::FILE_DESCRIPTOR_SET)
+        .expect("descriptor set");
+    let methods: Vec<String> = set
+        .file
+        .iter()
+        .flat_map(|f| f.service.iter())
+        .filter(|s| s.name() == "Missions")
+        .flat_map(|s| s.method.iter().map(|m| m.name().to_string()))
+        .collect();
+    assert!(methods.len() >= 6, "{methods:?}");
+
+    let svc = grpc::MissionsService { api: e.api.clone() };
+    fn with_key<T>(msg: T, key: &Option<String>) -> tonic::Request<T> {
+        let mut req = tonic::Request::new(msg);
+        if let Some(k) = key {
+            req.metadata_mut().insert(
+                "authorization",
+                format!("Bearer {k}").parse().expect("metadata"),
+            );
+        }
+        req
+    }
+    fn shown<T: std::fmt::Debug>(r: tonic::Response<T>) -> String {
+        format!("{:?}", r.into_inner())
+    }
+    // One call of `method` with `key`: the status code, and the answer's text (Debug)
+    // when it succeeded.
+    let call = |method: String, key: Option<String>| {
+        let (svc, mission) = (&svc, &mission);
+        async move {
+            let got: Result<String, tonic::Status> = match method.as_str() {
+                "SubmitMission" => svc
+                    .submit_mission(with_key(
+                        v1::SubmitMissionRequest {
+                            robot_id: "alpha".into(),
+                            instruction: "go to the door".into(),
+                            config: None,
+                            idempotency_key: String::new(),
+                            backbone: String::new(),
+                        },
+                        &key,
+                    ))
+                    .await
+                    .map(shown),
+                "GetMission" => svc
+                    .get_mission(with_key(
+                        v1::GetMissionRequest {
+                            mission_id: mission.clone(),
+                        },
+                        &key,
+                    ))
+                    .await
+                    .map(shown),
+                "CancelMission" => svc
+                    .cancel_mission(with_key(
+                        v1::CancelMissionRequest {
+                            mission_id: mission.clone(),
+                        },
+                        &key,
+                    ))
+                    .await
+                    .map(shown),
+                "ListMissions" => svc
+                    .list_missions(with_key(v1::ListMissionsRequest::default(), &key))
+                    .await
+                    .map(shown),
+                "WatchMission" => svc
+                    .watch_mission(with_key(
+                        v1::GetMissionRequest {
+                            mission_id: mission.clone(),
+                        },
+                        &key,
+                    ))
+                    .await
+                    .map(|_| "a stream".to_string()),
+                "ListRobots" => svc
+                    .list_robots(with_key(v1::ListRobotsRequest {}, &key))
+                    .await
+                    .map(shown),
+                other => panic!("the matrix has no call for Missions/{other}: add one"),
+            };
+            got
+        }
+    };
+    let code = |r: &Result<String, tonic::Status>| match r {
+        Ok(_) => Code::Ok,
+        Err(s) => s.code(),
+    };
+    for m in &methods {
+        let r = call(m.clone(), None).await;
+        assert_eq!(code(&r), Code::Unauthenticated, "{m}, no key: {r:?}");
+        let r = call(m.clone(), Some(revoked.clone())).await;
+        assert_eq!(code(&r), Code::Unauthenticated, "{m}, revoked key: {r:?}");
+        let r = call(m.clone(), Some(foreign.clone())).await;
+        if m.starts_with("List") {
+            let text = r.as_ref().expect("a listing in the caller's own tenant");
+            assert!(
+                !text.contains(&mission) && !text.contains("alpha"),
+                "{m}: another tenant sees this tenant's resources: {text}"
+            );
+        } else {
+            assert_eq!(code(&r), Code::NotFound, "{m}, another tenant's key: {r:?}");
+        }
+        // The scope the REST route of the same operation declares.
+        let op = {
+            let mut c = m.chars();
+            let first = c.next().expect("name").to_ascii_lowercase();
+            let rest: String = c.collect();
+            match format!("{first}{rest}").as_str() {
+                "watchMission" => "missionEvents".to_string(),
+                o => o.to_string(),
+            }
+        };
+        let scope = rest::ROUTES
+            .iter()
+            .find(|r| r.operation_id == op)
+            .and_then(|r| r.scope)
+            .unwrap_or_else(|| panic!("{m}: no REST route {op} with a scope"));
+        let others: Vec<&'static str> = auth::scope::ALL
+            .iter()
+            .copied()
+            .filter(|s| *s != scope)
+            .collect();
+        let (_, unscoped) = e.key_with(others).await;
+        let r = call(m.clone(), Some(unscoped)).await;
+        assert_eq!(
+            code(&r),
+            Code::PermissionDenied,
+            "{m}, a key without {scope}: {r:?}"
+        );
+    }
+    e.finish().await;
 }
