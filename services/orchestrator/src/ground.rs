@@ -152,6 +152,28 @@ pub fn point_under_box(mask: &v1::Mask, box_px: &v1::BoxPx, p: &GroundParams) ->
     })
 }
 
+/// Where to head for through an opening (a doorway) whose box already reaches the
+/// body's feet: the body stands at its threshold, where the floor mask has nothing
+/// to say (the opening is labelled as the opening, not as floor). The point is in
+/// the opening's middle column, at the middle of the rows a segment tracks, so the
+/// segment walks through it. `None` for a sliver at the side of the view or a box
+/// whose foot is not at the body.
+pub fn point_in_opening(box_px: &v1::BoxPx, w: u32, h: u32, p: &GroundParams) -> Option<Grounding> {
+    let (wf, hf) = (w as f32, h as f32);
+    if w == 0 || h == 0 || box_px.y_max < hf * p.blocked_row_frac {
+        return None;
+    }
+    if box_px.x_max - box_px.x_min < wf * p.band_half_frac {
+        return None;
+    }
+    let band = (wf * p.band_half_frac).round().max(1.0);
+    let x = ((box_px.x_min + box_px.x_max) / 2.0).clamp(band, wf - 1.0 - band);
+    Some(Grounding::Floor {
+        x_px: x.round(),
+        y_px: hf * (p.min_row_frac + p.max_row_frac) / 2.0,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -265,6 +287,40 @@ mod tests {
         assert_eq!(
             point_under_box(&walled, &door, &GroundParams::default()),
             None
+        );
+    }
+
+    #[test]
+    fn an_opening_at_the_feet_is_walked_through_its_middle() {
+        let (w, h) = (224, 224);
+        let p = GroundParams::default();
+        let b = |x_min: f32, x_max: f32, y_max: f32| v1::BoxPx {
+            x_min,
+            y_min: 0.0,
+            x_max,
+            y_max,
+        };
+        match point_in_opening(&b(146.0, 176.0, 224.0), w, h, &p) {
+            Some(Grounding::Floor { x_px, y_px }) => {
+                assert_eq!(x_px, 161.0);
+                assert!((h as f32 * p.min_row_frac..=h as f32 * p.max_row_frac).contains(&y_px));
+            }
+            other => panic!("{other:?}"),
+        }
+        // The middle of a wide opening at the edge stays inside the tracked columns.
+        match point_in_opening(&b(200.0, 224.0, 224.0), w, h, &p) {
+            Some(Grounding::Floor { x_px, .. }) => assert!(x_px <= 224.0 - 13.0, "{x_px}"),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(
+            point_in_opening(&b(0.0, 3.0, 224.0), w, h, &p),
+            None,
+            "a sliver at the side"
+        );
+        assert_eq!(
+            point_in_opening(&b(90.0, 130.0, 150.0), w, h, &p),
+            None,
+            "a doorway ahead, not at the feet: the floor under it decides"
         );
     }
 }

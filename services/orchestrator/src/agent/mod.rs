@@ -162,6 +162,19 @@ pub struct AgentConfig {
     /// same visit): the stop target is in that room, and a doorway or a rug seen in
     /// another room is not it.
     pub lookahead_room_gate: bool,
+    /// Where a commit's same-visit chain stops short of the terminal sub-goal (at a
+    /// direction it does not complete, or a waypoint not met there), the terminal
+    /// one is looked for on that visit too, gated as the look-ahead is.
+    pub lookahead_after_chain: bool,
+    /// A room change whose chosen doorway's box already reaches the body's feet (the
+    /// body at its threshold, where the floor mask sees no floor under it) heads
+    /// through the middle of the opening, and on through it, instead of for the
+    /// farthest free floor of the view.
+    pub aim_at_threshold: bool,
+    /// A sub-goal's first move (until a segment under it has moved the body) is
+    /// chosen among the views its direction word points to (within half a view's
+    /// spacing), where one of them has free floor ahead: the backbone ranks those.
+    pub direction_first: bool,
     /// The same-visit chain may complete a direction sub-goal ("make a right at the
     /// doorway"). Off: the chain stops before it, so the direction steers the next
     /// selection instead of completing where the body already stands.
@@ -203,6 +216,9 @@ impl Default for AgentConfig {
             sub_goal_cycles: 3,
             lookahead_terminal: true,
             lookahead_room_gate: true,
+            lookahead_after_chain: false,
+            aim_at_threshold: false,
+            direction_first: true,
             chain_directions: false,
             stop_on_budget: true,
             approach_terminal: true,

@@ -27,8 +27,23 @@ impl Episode<'_, '_> {
         }
         let (grounded, masks) =
             ground_scan(&mut self.ports, &self.st.scan, &mut self.mem.log).await;
-        let ranked = self.rank(sub_goal, &excluded, &grounded).await?;
         let open = |v: u32| !matches!(grounded.get(v as usize), Some(Grounding::Blocked));
+        if self.cfg.direction_first && self.st.walked != Some(self.st.g) {
+            let n = self.st.scan.views.len() as u32;
+            let usable: Vec<u32> = direction_views(sub_goal, n)
+                .into_iter()
+                .filter(|v| !excluded.contains(v) && open(*v))
+                .collect();
+            if !usable.is_empty() && usable.len() < n as usize {
+                self.mem.log.decide(
+                    "steer",
+                    format!("views {usable:?}"),
+                    "the sub-goal's first move goes the way its direction word says",
+                );
+                excluded = (0..n).filter(|v| !usable.contains(v)).collect();
+            }
+        }
+        let ranked = self.rank(sub_goal, &excluded, &grounded).await?;
         let allowed = |r: &&v1::RankedView| r.view_index < 6 && !excluded.contains(&r.view_index);
         // The best-ranked view with free floor ahead; when every one is blocked, the
         // best-ranked view anyway (local navigation turns away from walls).
@@ -58,15 +73,23 @@ impl Episode<'_, '_> {
             .and_then(|v| v.image.clone());
         if let (Some(phrase), Some(img), Some(mask)) =
             (aim_phrase(sub_goal), image, masks.get(view as usize))
-            && let Some((p, strength)) = aim_at(&mut self.ports, &img, mask, &phrase).await
         {
-            self.mem.log.decide(
-                "aim",
-                format!("{phrase} at ({:.0}, {:.0})", p.x_px, p.y_px),
-                format!("detected, strength {strength:.2}"),
-            );
-            sel.point = Some(p);
-            sel.aimed = true;
+            let opening = self.cfg.aim_at_threshold && passes_through(sub_goal);
+            match aim_at(&mut self.ports, &img, mask, &phrase, opening).await {
+                Ok((p, strength)) => {
+                    self.mem.log.decide(
+                        "aim",
+                        format!("{phrase} at ({:.0}, {:.0})", p.x_px, p.y_px),
+                        format!("detected, strength {strength:.2}"),
+                    );
+                    sel.point = Some(p);
+                    sel.aimed = true;
+                }
+                Err(why) => self
+                    .mem
+                    .log
+                    .decide("aim", "none", format!("{phrase}: {why}")),
+            }
         }
         let reason = pick.map(|r| r.reason.clone()).unwrap_or_default();
         self.mem
@@ -147,7 +170,7 @@ impl Episode<'_, '_> {
             let Some(img) = self.st.scan.views[i].image.clone() else {
                 continue;
             };
-            if let Some((p, strength)) = aim_at(&mut self.ports, &img, mask, &phrase).await
+            if let Ok((p, strength)) = aim_at(&mut self.ports, &img, mask, &phrase, false).await
                 && best.as_ref().is_none_or(|b| strength > b.2)
             {
                 best = Some((i as u32, p, strength));
@@ -280,6 +303,29 @@ fn aim_phrase(g: &v1::SubGoal) -> Option<String> {
     }
 }
 
+/// The views of an `n`-view scan (view `i` at `i * 360 / n` degrees, counter-clockwise
+/// from the heading the scan began at) within half a view's spacing of the way the
+/// sub-goal's direction word points; all of them when it names no way to turn.
+pub(super) fn direction_views(g: &v1::SubGoal, n: u32) -> Vec<u32> {
+    use v1::Direction as D;
+    let want = match v1::Direction::try_from(g.direction) {
+        Ok(D::Forward) => 0.0,
+        Ok(D::Left) => 90.0,
+        Ok(D::Right) => -90.0,
+        Ok(D::SlightLeft) => 30.0,
+        Ok(D::SlightRight) => -30.0,
+        Ok(D::Back) => 180.0,
+        _ => return (0..n).collect(),
+    };
+    let spacing = 360.0 / n.max(1) as f64;
+    (0..n)
+        .filter(|i| {
+            let d = (*i as f64 * spacing - want).rem_euclid(360.0);
+            d.min(360.0 - d) <= spacing / 2.0 + 1e-6
+        })
+        .collect()
+}
+
 /// Whether reaching the target means going through it (a doorway on the way).
 pub(super) fn passes_through(g: &v1::SubGoal) -> bool {
     use v1::CompletionType as C;
@@ -291,14 +337,19 @@ pub(super) fn passes_through(g: &v1::SubGoal) -> bool {
 
 /// The floor point under the most prominent detection of `phrase` in `view`
 /// (score times the square root of its area), when perception sees it and the floor
-/// under it is open. Failures leave the caller's floor point in place.
+/// under it is open; with `opening` (a doorway to go through), also when its box
+/// reaches the body's feet ([`crate::ground::point_in_opening`]); otherwise why not
+/// (the caller keeps its floor point).
 async fn aim_at(
     ports: &mut Ports<'_>,
     view: &v1::Image,
     mask: &v1::Mask,
     phrase: &str,
-) -> Option<(v1::Point2, f32)> {
-    let perception = ports.perception.as_deref_mut()?;
+    opening: bool,
+) -> Result<(v1::Point2, f32), String> {
+    let Some(perception) = ports.perception.as_deref_mut() else {
+        return Err("no perception service".into());
+    };
     let r = perception
         .detect(v1::DetectRequest {
             images: vec![view.clone()],
@@ -307,21 +358,31 @@ async fn aim_at(
             min_score: 0.3,
         })
         .await
-        .ok()?;
+        .map_err(|s| format!("detect failed: {}", s.message()))?;
     let area = |b: &v1::BoxPx| {
         ((b.x_max - b.x_min).max(0.0) * (b.y_max - b.y_min).max(0.0))
             / (view.width.max(1) * view.height.max(1)) as f32
     };
     let best = r
         .results
-        .first()?
-        .detections
-        .iter()
+        .first()
+        .into_iter()
+        .flat_map(|res| res.detections.iter())
         .filter_map(|d| d.r#box.as_ref().map(|b| (d.score * area(b).sqrt(), b)))
-        .max_by(|a, b| a.0.total_cmp(&b.0))?;
-    match crate::ground::point_under_box(mask, best.1, &crate::ground::GroundParams::default())? {
-        Grounding::Floor { x_px, y_px } => Some((v1::Point2 { x_px, y_px }, best.0)),
-        _ => None,
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .ok_or_else(|| "not detected in the chosen view".to_string())?;
+    let params = crate::ground::GroundParams::default();
+    let point = crate::ground::point_under_box(mask, best.1, &params).or_else(|| {
+        opening
+            .then(|| crate::ground::point_in_opening(best.1, view.width, view.height, &params))
+            .flatten()
+    });
+    match point {
+        Some(Grounding::Floor { x_px, y_px }) => Ok((v1::Point2 { x_px, y_px }, best.0)),
+        _ => Err(format!(
+            "detected at x {:.0}-{:.0}, y {:.0}-{:.0}, but the floor under it does not reach out from the body",
+            best.1.x_min, best.1.x_max, best.1.y_min, best.1.y_max
+        )),
     }
 }
 
@@ -348,4 +409,35 @@ pub(super) fn rank_by_floor(grounded: &[Grounding], views: usize) -> Vec<v1::Ran
             reason: "fallback: ranked by free floor ahead (the backbone's ranking failed)".into(),
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn toward(direction: v1::Direction) -> v1::SubGoal {
+        v1::SubGoal {
+            direction: direction as i32,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_direction_word_keeps_the_views_it_points_to() {
+        use v1::Direction as D;
+        // Six views 60 degrees apart, counter-clockwise: left (90) lies between 60 and
+        // 120, right (270) between 240 and 300, slight left (30) between 0 and 60.
+        assert_eq!(direction_views(&toward(D::Left), 6), vec![1, 2]);
+        assert_eq!(direction_views(&toward(D::Right), 6), vec![4, 5]);
+        assert_eq!(direction_views(&toward(D::SlightLeft), 6), vec![0, 1]);
+        assert_eq!(direction_views(&toward(D::SlightRight), 6), vec![0, 5]);
+        assert_eq!(direction_views(&toward(D::Forward), 6), vec![0]);
+        assert_eq!(direction_views(&toward(D::Back), 6), vec![3]);
+        assert_eq!(
+            direction_views(&toward(D::None), 6),
+            (0..6).collect::<Vec<_>>()
+        );
+        // Eight views 45 degrees apart: left is exactly view 2.
+        assert_eq!(direction_views(&toward(D::Left), 8), vec![2]);
+    }
 }

@@ -76,6 +76,8 @@ struct Reasoning {
     plan: Vec<v1::SubGoal>,
     /// The direction of every RankViews request, in order.
     ranked: Vec<i32>,
+    /// The excluded views of every RankViews request, in order.
+    excluded: Vec<Vec<u32>>,
     /// Steps along at which each sub-goal (by index) commits; empty: 3 for
     /// sub-goal 0, 6 for the rest.
     needed: Vec<u8>,
@@ -127,6 +129,7 @@ impl ReasoningPort for Reasoning {
     ) -> Result<v1::RankViewsResponse, tonic::Status> {
         self.ranked
             .push(r.sub_goal.as_ref().map(|g| g.direction).unwrap_or(-1));
+        self.excluded.push(r.excluded_views.clone());
         let views = r.scan.map(|s| s.views.len()).unwrap_or(0) as u32;
         Ok(v1::RankViewsResponse {
             ranked: (0..views)
@@ -497,55 +500,129 @@ async fn a_direction_is_walked_not_completed_where_the_last_sub_goal_was() {
     );
 }
 
-#[tokio::test]
-async fn a_direction_steers_the_first_move_of_its_sub_goal_only() {
-    // "Turn left down the hall" takes two segments (six steps); its second selection
-    // turns left again unless `direction_once`.
-    let goal = |index: u32, completion: v1::CompletionType, direction, terminal| v1::SubGoal {
+/// One episode on a fresh corridor with `plan`, the sub-goals committing at `needed`
+/// steps along: the outcome, the reasoning service (with its request log) and the
+/// steps the body walked.
+async fn run_once(
+    plan: Vec<v1::SubGoal>,
+    needed: Vec<u8>,
+    cfg: &AgentConfig,
+) -> (EpisodeOutcome, Reasoning, u8) {
+    let mut reasoning = Reasoning {
+        plan,
+        needed,
+        ..Reasoning::default()
+    };
+    let mut body = Corridor::new(500);
+    let mut sink = Keep {
+        records: Arc::new(Mutex::new(Vec::new())),
+        fail_at: None,
+    };
+    let out = run_reasoning(&mut body, &mut sink, &[], cfg, &mut reasoning)
+        .await
+        .expect("episode");
+    (out, reasoning, body.steps)
+}
+
+/// "Turn left down the hall" (a direction with something to walk along: not a bare
+/// turn, which the plan folds away), then "stop at the door".
+fn left_down_the_hall() -> Vec<v1::SubGoal> {
+    let goal = |index: u32, completion: v1::CompletionType, direction: v1::Direction| v1::SubGoal {
         index,
         text: format!("sub-goal {index}"),
         completion: completion as i32,
         direction: direction as i32,
-        terminal,
-        // Something to walk along: not a bare turn, which the plan folds away.
+        terminal: index == 1,
         entities: vec!["hall".into()],
         ..Default::default()
     };
-    let plan = vec![
-        goal(
-            1,
-            v1::CompletionType::DirectionFollow,
-            v1::Direction::Left,
-            false,
-        ),
-        goal(2, v1::CompletionType::PortalStop, v1::Direction::None, true),
-    ];
-    let ranked = |cfg: AgentConfig| {
-        let plan = plan.clone();
-        async move {
-            let mut reasoning = Reasoning {
-                plan,
-                needed: vec![6, 6],
-                ..Reasoning::default()
-            };
-            let mut body = Corridor::new(500);
-            let mut sink = Keep {
-                records: Arc::new(Mutex::new(Vec::new())),
-                fail_at: None,
-            };
-            let out = run_reasoning(&mut body, &mut sink, &[], &cfg, &mut reasoning).await;
-            let out = out.expect("episode");
-            assert!(out.stop_called, "{:?}", out.decisions);
-            (reasoning.ranked, out.decisions)
-        }
+    vec![
+        goal(0, v1::CompletionType::DirectionFollow, v1::Direction::Left),
+        goal(1, v1::CompletionType::PortalStop, v1::Direction::None),
+    ]
+}
+
+#[tokio::test]
+async fn a_direction_steers_the_first_move_of_its_sub_goal_only() {
+    // The direction takes two segments (six steps); its second selection turns left
+    // again unless `direction_once`.
+    let asked = |cfg: AgentConfig| async move {
+        let (out, reasoning, _) = run_once(left_down_the_hall(), vec![6, 6], &cfg).await;
+        assert!(out.stop_called, "{:?}", out.decisions);
+        (reasoning.ranked, out.decisions)
     };
     let (left, none) = (v1::Direction::Left as i32, v1::Direction::None as i32);
-    let (asked, decisions) = ranked(AgentConfig::default()).await;
-    assert_eq!(asked, vec![left, left], "off by default: {decisions:?}");
+    let (ranked, decisions) = asked(AgentConfig::default()).await;
+    assert_eq!(ranked, vec![left, left], "off by default: {decisions:?}");
     let cfg = AgentConfig {
         direction_once: true,
         ..AgentConfig::default()
     };
-    let (asked, decisions) = ranked(cfg).await;
-    assert_eq!(asked, vec![left, none], "{decisions:?}");
+    let (ranked, decisions) = asked(cfg).await;
+    assert_eq!(ranked, vec![left, none], "{decisions:?}");
+}
+
+#[tokio::test]
+async fn the_first_move_of_a_sub_goal_is_chosen_among_the_views_its_direction_names() {
+    // The first selection may only take the views at 60 and 120 degrees; once a
+    // segment has moved the body, every view is the backbone's to rank again.
+    let run_it = |direction_first| async move {
+        let cfg = AgentConfig {
+            direction_first,
+            ..AgentConfig::default()
+        };
+        let (out, reasoning, _) = run_once(left_down_the_hall(), vec![6, 6], &cfg).await;
+        assert!(out.stop_called);
+        reasoning.excluded
+    };
+    let excluded = run_it(true).await;
+    assert_eq!(excluded.first(), Some(&vec![0, 3, 4, 5]), "{excluded:?}");
+    assert!(
+        excluded.len() >= 2 && excluded[1..].iter().all(Vec::is_empty),
+        "{excluded:?}"
+    );
+    let excluded = run_it(false).await;
+    assert!(excluded.iter().all(Vec::is_empty), "{excluded:?}");
+}
+
+#[tokio::test]
+async fn a_goal_in_sight_past_a_direction_ends_the_episode_on_that_visit() {
+    // Enter the hall (3 steps), make a right, stop at the door: the door is in sight
+    // of the hall's first stop (3 steps along), before the right turn was walked.
+    let goal = |index: u32, completion: v1::CompletionType, direction: v1::Direction| v1::SubGoal {
+        index,
+        text: format!("sub-goal {index}"),
+        completion: completion as i32,
+        direction: direction as i32,
+        entities: vec!["doorway".into()],
+        terminal: index == 2,
+        ..Default::default()
+    };
+    let plan = vec![
+        goal(0, v1::CompletionType::RoomEnter, v1::Direction::None),
+        goal(1, v1::CompletionType::DirectionFollow, v1::Direction::Right),
+        goal(2, v1::CompletionType::PortalStop, v1::Direction::None),
+    ];
+    let run_it = |lookahead_after_chain| {
+        let plan = plan.clone();
+        async move {
+            let cfg = AgentConfig {
+                lookahead_after_chain,
+                ..AgentConfig::default()
+            };
+            let (out, _, steps) = run_once(plan, vec![3, 6, 3], &cfg).await;
+            (out, steps)
+        }
+    };
+    let (out, steps) = run_it(true).await;
+    assert!(out.stop_called);
+    assert_eq!(steps, 3, "stopped on the hall's first visit");
+    assert!(
+        out.decisions.iter().any(|d| d.contains("(terminal) here")),
+        "{:?}",
+        out.decisions
+    );
+    let (out, steps) = run_it(false).await;
+    assert!(out.stop_called);
+    assert!(steps > 3, "without it, the right turn is walked first");
 }

@@ -63,49 +63,86 @@ impl Episode<'_, '_> {
         if self.st.history.len() > 8 {
             self.st.history.remove(0);
         }
-        let last = self.st.sub_goals.last().cloned();
-        match last {
-            Some(last)
-                if v != Verdict::Commit && self.cfg.lookahead_terminal && !sub_goal.terminal =>
-            {
-                if self.cfg.lookahead_room_gate
-                    && let Some(gate) = room_gate(&self.st.sub_goals, sub_goal.index, last.index)
-                {
-                    // The terminal's room: the current sub-goal's own verdict when it
-                    // is that room's, else that room's sub-goal verified here.
-                    let here = if gate.index == sub_goal.index {
-                        v
-                    } else {
-                        let note = Note {
-                            label: "lookahead",
-                            context: format!(
-                                "the terminal sub-goal's room (sub-goal {}) here",
-                                gate.index
-                            ),
-                        };
-                        self.verify_here(&gate, kind, note).await?.0
-                    };
-                    if here != Verdict::Commit {
-                        return Ok((v, sub_goal.clone()));
-                    }
-                }
-                let note = Note {
-                    label: "lookahead",
-                    context: format!("the terminal sub-goal {} here", last.index),
-                };
-                let (lv, why) = self.verify_here(&last, kind, note).await?;
-                if lv != Verdict::Commit {
-                    return Ok((v, sub_goal.clone()));
-                }
-                self.out.decisions.push(format!(
-                    "sub-goal {} (terminal) here -> Commit: {why}",
-                    last.index
-                ));
-                self.st.g = self.st.sub_goals.len() - 1;
-                Ok((lv, last))
-            }
-            _ => Ok((v, sub_goal.clone())),
+        if v != Verdict::Commit
+            && self.cfg.lookahead_terminal
+            && !sub_goal.terminal
+            && let Some(found) = self.look_ahead(sub_goal, Some(v), kind).await?
+        {
+            return Ok(found);
         }
+        Ok((v, sub_goal.clone()))
+    }
+
+    /// The terminal sub-goal verified on this visit while `current` is the sub-goal
+    /// being worked on (`known`: its verdict here, when it was asked): where the last
+    /// room the instruction names before the terminal is confirmed here
+    /// (`lookahead_room_gate`) and the terminal commits, the loop jumps to it.
+    async fn look_ahead(
+        &mut self,
+        current: &v1::SubGoal,
+        known: Option<Verdict>,
+        kind: v1::AssociationKind,
+    ) -> Result<Option<(Verdict, v1::SubGoal)>, AgentError> {
+        let Some(last) = self.st.sub_goals.last().cloned() else {
+            return Ok(None);
+        };
+        if self.cfg.lookahead_room_gate
+            && let Some(gate) = room_gate(&self.st.sub_goals, current.index, last.index)
+        {
+            // The terminal's room: the current sub-goal's own verdict when it is
+            // that room's, else that room's sub-goal verified here.
+            let here = match known {
+                Some(v) if gate.index == current.index => v,
+                _ => {
+                    let note = Note {
+                        label: "lookahead",
+                        context: format!(
+                            "the terminal sub-goal's room (sub-goal {}) here",
+                            gate.index
+                        ),
+                    };
+                    self.verify_here(&gate, kind, note).await?.0
+                }
+            };
+            if here != Verdict::Commit {
+                return Ok(None);
+            }
+        }
+        let note = Note {
+            label: "lookahead",
+            context: format!("the terminal sub-goal {} here", last.index),
+        };
+        let (lv, why) = self.verify_here(&last, kind, note).await?;
+        if lv != Verdict::Commit {
+            return Ok(None);
+        }
+        self.out.decisions.push(format!(
+            "sub-goal {} (terminal) here -> Commit: {why}",
+            last.index
+        ));
+        self.st.g = self.st.sub_goals.len() - 1;
+        Ok(Some((lv, last)))
+    }
+
+    /// Where the same-visit chain stopped short of the terminal sub-goal, at `next`
+    /// (a direction it does not complete, or a waypoint not met here: `known` is its
+    /// verdict then), the terminal one is looked for on this visit too
+    /// (`lookahead_after_chain`): a goal in sight of the room just entered ends the
+    /// episode here instead of being walked away from. True when it committed.
+    async fn after_chain(
+        &mut self,
+        next: &v1::SubGoal,
+        known: Option<Verdict>,
+        kind: v1::AssociationKind,
+    ) -> Result<bool, AgentError> {
+        if !(self.cfg.lookahead_after_chain && self.cfg.lookahead_terminal) || next.terminal {
+            return Ok(false);
+        }
+        let found = self.look_ahead(next, known, kind).await?.is_some();
+        if found {
+            self.out.committed += 1;
+        }
+        Ok(found)
     }
 
     /// The stop that completed one sub-goal may complete the next (out of the kitchen
@@ -120,7 +157,7 @@ impl Episode<'_, '_> {
                 && next.completion == v1::CompletionType::DirectionFollow as i32
             {
                 // A direction needs a motion in it: it steers the next selection.
-                return Ok(false);
+                return self.after_chain(&next, None, kind).await;
             }
             let note = Note {
                 label: "verify",
@@ -128,7 +165,7 @@ impl Episode<'_, '_> {
             };
             let (nv, why) = self.verify_here(&next, kind, note).await?;
             if nv != Verdict::Commit {
-                return Ok(false);
+                return self.after_chain(&next, Some(nv), kind).await;
             }
             self.out.committed += 1;
             let line = format!("sub-goal {} here too -> Commit: {why}", next.index);
