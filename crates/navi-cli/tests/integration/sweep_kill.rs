@@ -61,8 +61,11 @@ async fn a_killed_workers_jobs_are_resumed_by_another_and_each_has_one_result() 
         .await
         .expect("fresh database");
     let url = db.url();
-    // 3 episodes x hops {0, 1}, short episodes: 6 jobs of a couple of seconds each.
-    let created = common::queue_sweep(&url, "0,1", "3", "80");
+    // 3 episodes x hops {0, 1}: 6 jobs of a few seconds each. The budget leaves each
+    // episode several cycles, so the job A holds when it is killed is still under way
+    // (with 80 actions an episode could end between the poll that saw its first
+    // committed cycle and the kill, on a loaded machine, and nothing was resumed).
+    let created = common::queue_sweep(&url, "0,1", "3", "200");
     let sweep_id = created["sweep_id"].as_i64().expect("sweep id");
     assert_eq!(created["jobs"], 6);
     let store = navi_store::open(&url).await.expect("store");
